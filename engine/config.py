@@ -59,6 +59,8 @@ class PolicyConfig:
     """Static MLP only: layers with bias terms."""
     dtype: str = "float32"
     """Arithmetic of the policy kernels: "float32" or "float64"."""
+    init_weight_range: float = 0.1
+    """Plastic weights start each rollout at W0 ~ U(-r, r) (the paper: 0.1; its switching runs: 1.0)."""
 
 
 @dataclass
@@ -271,6 +273,9 @@ def validate(config: EvolveConfig) -> EvolveConfig:
     _check_min("policy.hebb_hz", policy.hebb_hz, 0.0)
     if not (policy.clip > 0 and math.isfinite(policy.clip)):
         raise ConfigError(f"policy.clip must be a positive number; got {policy.clip!r}")
+    if not (isinstance(policy.init_weight_range, (int, float)) and policy.init_weight_range > 0
+            and math.isfinite(policy.init_weight_range)):
+        raise ConfigError(f"policy.init_weight_range must be a positive number; got {policy.init_weight_range!r}")
     _check_min("strategy.population", config.strategy.population, 2)
     _check_min("backend.shards", config.backend.shards, 1)
     if config.backend.shards > config.strategy.population:

@@ -146,7 +146,7 @@ def seconds_to_steps(seconds: float, dt: float) -> int:
 
 
 def _initial_weights(layer_shapes, weight_seeds: np.ndarray, initial_weights):
-    """None: the kernels' default U(-0.1, 0.1); a float r: U(-r, r) from each rollout's seed; a list: as given."""
+    """None: the policy's own W0 range (its config's init_weight_range); a float r: U(-r, r) from each rollout's seed; a list: as given."""
     if initial_weights is None:
         return None
     if np.isscalar(initial_weights):
@@ -201,8 +201,8 @@ def deploy(task_id: str, task_kwargs: dict | None, policy, genomes, obs_norm, st
     obs_norm: a (frozen) `engine.normalization.RunningNorm`, or None for raw observations;
         obs_clip clips the normalized observations as the evaluator does (config.obs_clip).
     seeds: (N,) environment seeds; weight_seeds (default: seeds) seed the initial weights, which
-        are the kernels' U(-0.1, 0.1) unless initial_weights is a range r (U(-r, r)) or a list of
-        (N, out, in) arrays.
+        are U(-r, r) with r the policy config's init_weight_range, unless initial_weights is a
+        range r (U(-r, r)) or a list of (N, out, in) arrays.
     episode: after a termination, "stop" (the rollout stops: rewards 0, weights and actions NaN),
         "reset" (autoreset, the weights go on: the engine's task.episode = "reset"), or "ignore"
         (keep stepping the terminated simulation).

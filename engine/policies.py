@@ -40,7 +40,8 @@ def build_policy(policy: PolicyConfig, obs_dim: int, act_dim: int, population: i
         return kernels.HebbianMLP(
             sizes=(obs_dim, hidden, act_dim), population=population, window=policy.window,
             update_every=update_every or policy.update_every, normalization=policy.normalization,
-            clip=policy.clip, rule=policy.rule, eta=policy.eta, dtype=dtype, threads=threads)
+            clip=policy.clip, rule=policy.rule, eta=policy.eta, dtype=dtype, threads=threads,
+            init_range=policy.init_weight_range)
     if policy.kind == "static":
         return kernels.StaticMLP((obs_dim, hidden, act_dim), population, bias=policy.bias,
                                  dtype=dtype, threads=threads)

@@ -54,8 +54,8 @@ def as_mask(name: str, mask, population: int) -> np.ndarray:
     return mask
 
 
-def initial_weights(layer_shapes, population: int, seed) -> list[np.ndarray]:
-    """W0 ~ U(-0.1, 0.1), one (P, out, in) array per layer.
+def initial_weights(layer_shapes, population: int, seed, init_range: float = INIT_WEIGHT_RANGE) -> list[np.ndarray]:
+    """W0 ~ U(-init_range, init_range) (default 0.1, the paper's), one (P, out, in) array per layer.
 
     seed: an int (one stream for the whole population) or a sequence of P ints (one stream per
     individual, so an individual's W0 does not depend on which shard of a population it is in).
@@ -63,14 +63,14 @@ def initial_weights(layer_shapes, population: int, seed) -> list[np.ndarray]:
     seeds = np.asarray(seed)
     if seeds.ndim == 0:
         rng = np.random.default_rng(int(seeds))
-        return [rng.uniform(-INIT_WEIGHT_RANGE, INIT_WEIGHT_RANGE, (population, o, i)) for o, i in layer_shapes]
+        return [rng.uniform(-init_range, init_range, (population, o, i)) for o, i in layer_shapes]
     if seeds.shape != (population,):
         raise ValueError(f"seed must be an int or a sequence of {population} ints; got shape {seeds.shape}")
     out = [np.empty((population, o, i)) for o, i in layer_shapes]
     for p, s in enumerate(seeds.tolist()):
         rng = np.random.default_rng(int(s))
         for layer, (o, i) in zip(out, layer_shapes):
-            layer[p] = rng.uniform(-INIT_WEIGHT_RANGE, INIT_WEIGHT_RANGE, (o, i))
+            layer[p] = rng.uniform(-init_range, init_range, (o, i))
     return out
 
 
@@ -81,3 +81,14 @@ def split_layers(flat: np.ndarray, layer_shapes) -> list[np.ndarray]:
         out.append(flat[:, start:start + o * i].reshape(len(flat), o, i))
         start += o * i
     return out
+
+
+def check_init_range(value) -> float:
+    """A positive finite W0 range r (W0 ~ U(-r, r))."""
+    try:
+        r = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"init_range must be a positive number; got {value!r}") from None
+    if not (np.isfinite(r) and r > 0):
+        raise ValueError(f"init_range must be a positive number; got {value!r}")
+    return r

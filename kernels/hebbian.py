@@ -9,6 +9,7 @@ from ._common import (
     as_batch,
     as_mask,
     check_choice,
+    check_init_range,
     check_positive_int,
     check_sizes,
     initial_weights,
@@ -51,8 +52,10 @@ class HebbianMLP(TaichiPolicy):
     """
 
     def __init__(self, sizes=(17, 16, 6), population=1, window=1, update_every=1,
-                 normalization="max", clip=5.0, rule="eta_abcd", eta=0.05, dtype="float32", threads=None):
+                 normalization="max", clip=5.0, rule="eta_abcd", eta=0.05, dtype="float32", threads=None,
+                 init_range=0.1):
         super().__init__(population, dtype, threads)
+        self.init_range = check_init_range(init_range)
         self.sizes = check_sizes(sizes)
         self.window = check_positive_int("window", window)
         self.update_every = update_every
@@ -109,12 +112,12 @@ class HebbianMLP(TaichiPolicy):
         self._coef.from_numpy(np.ascontiguousarray(np.concatenate(planes, axis=2)))
 
     def reset(self, weights=None, seed=0) -> None:
-        """Start an episode: W0 ~ U(-0.1, 0.1) (or the given list of (P, out, in)), buffers emptied, t = 0.
+        """Start an episode: W0 ~ U(-init_range, init_range) (or the given list of (P, out, in)), buffers emptied, t = 0.
 
         seed: an int, or one int per individual (see `kernels._common.initial_weights`).
         """
         if weights is None:
-            weights = initial_weights(self.layer_shapes, self.population, seed)
+            weights = initial_weights(self.layer_shapes, self.population, seed, self.init_range)
         if len(weights) != len(self.layer_shapes):
             raise ValueError(f"weights must be a list of {len(self.layer_shapes)} arrays; got {len(weights)}")
         flat = [as_batch(f"weights[{k}]", w, (self.population, o, i), self.np_dtype)

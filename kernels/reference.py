@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._common import (
+    check_init_range,
     DTYPES,
     NORMALIZATIONS,
     RULES,
@@ -25,8 +26,9 @@ class ReferenceHebbianMLP:
     """numpy twin of `kernels.HebbianMLP` (same constructor, genome layout and step semantics)."""
 
     def __init__(self, sizes, population, window=1, update_every=1, normalization="max",
-                 clip=5.0, rule="eta_abcd", eta=0.05, dtype="float64"):
+                 clip=5.0, rule="eta_abcd", eta=0.05, dtype="float64", init_range=0.1):
         self.sizes = check_sizes(sizes)
+        self.init_range = check_init_range(init_range)
         self.population = check_positive_int("population", population)
         self.window = check_positive_int("window", window)
         self.update_every = check_positive_int("update_every", update_every)
@@ -55,7 +57,7 @@ class ReferenceHebbianMLP:
 
     def reset(self, weights=None, seed=0):
         if weights is None:
-            weights = initial_weights(self.layer_shapes, self.population, seed)
+            weights = initial_weights(self.layer_shapes, self.population, seed, self.init_range)
         if len(weights) != len(self.layer_shapes):
             raise ValueError(f"weights must be a list of {len(self.layer_shapes)} arrays; got {len(weights)}")
         self.W = [as_batch(f"weights[{k}]", w, (self.population, o, i), self.dtype).copy()

@@ -67,6 +67,7 @@ def test_hebb_hz_sets_update_every_from_the_control_rate():
     (["--strategy", "no-such-es"], "strategy"),
     (["--set", "task.episode=forever"], "task.episode"),
     (["--population", "1"], "strategy.population"),
+    (["--set", "policy.init_weight_range=0"], "policy.init_weight_range"),
 ])
 def test_bad_config_is_one_line_and_exit_code_2(args, needle, tmp_path):
     result = run_cli("evolve", "--out", str(tmp_path / "run"), *args, timeout=120)
@@ -74,6 +75,27 @@ def test_bad_config_is_one_line_and_exit_code_2(args, needle, tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_init_weight_range_reaches_the_evaluated_policies():
+    """policy.init_weight_range (the paper's switching runs train from U(-1, 1)) sets every rollout's W0."""
+    from engine.policies import build_policy
+    from kernels._common import initial_weights
+
+    wide = small_config(policy={"init_weight_range": 1.0})
+    net = build_policy(wide.policy, 8, 2, 3, threads=1)
+    net.reset(seed=[4, 5, 6])
+    expected = initial_weights(net.layer_shapes, 3, [4, 5, 6], 1.0)
+    for w, e in zip(net.weights(), expected):
+        np.testing.assert_allclose(w, e, rtol=1e-6)
+    assert max(np.abs(w).max() for w in net.weights()) > 0.1
+    genomes = np.random.default_rng(3).uniform(-1, 1, (4, Evaluator(small_config(), 4, threads=1).genome_size))
+    returns = {}
+    for r in (0.1, 1.0):
+        evaluator = Evaluator(small_config(policy={"init_weight_range": r}), 4, threads=1)
+        returns[r] = evaluator.evaluate(genomes, 0, RunningNorm(evaluator.obs_dim)).returns
+        evaluator.close()
+    assert not np.array_equal(returns[0.1], returns[1.0])
 
 
 # -- evaluation ----------------------------------------------------------------------------------

@@ -228,12 +228,32 @@ def test_taichi_classes_report_the_same_counts():
     (dict(sizes=(5,)), "sizes"),
     (dict(population=0), "population"),
     (dict(clip=-1.0), "clip"),
+    (dict(init_range=0.0), "init_range"),
+    (dict(init_range=float("nan")), "init_range"),
 ])
 def test_bad_arguments_name_the_field(kwargs, field):
     args = dict(sizes=(5, 4, 3), population=3)
     args.update(kwargs)
     with pytest.raises(ValueError, match=field):
         kernels.HebbianMLP(**args)
+
+
+def test_initial_weight_range_matches_reference():
+    rng = fresh_rng()
+    r = float(rng.uniform(0.5, 2.0))
+    seeds = rng.integers(1 << 31, size=ODD_POPULATION)
+    net = kernels.HebbianMLP((5, 4, 3), ODD_POPULATION, dtype="float64", init_range=r)
+    ref = ReferenceHebbianMLP((5, 4, 3), ODD_POPULATION, init_range=r)
+    net.reset(seed=seeds)
+    ref.reset(seed=seeds)
+    for w, w_ref in zip(net.weights(), ref.weights()):
+        np.testing.assert_array_equal(w, w_ref)
+        assert np.abs(w).max() <= r
+    # 32 draws all inside the default U(-0.1, 0.1) would mean the range was ignored
+    assert max(np.abs(w).max() for w in net.weights()) > 0.1
+    default = kernels.HebbianMLP((5, 4, 3), ODD_POPULATION, dtype="float64")
+    default.reset(seed=seeds)
+    assert max(np.abs(w).max() for w in default.weights()) <= 0.1
 
 
 def test_bad_shapes_name_the_argument():

@@ -521,7 +521,8 @@ def switch(runs: Sequence, at="16.6s,33.3s", seconds: float | None = None, seed:
     between = [float(distance_to(phase_ends[k + 1][None], phase_ends[k], traj.layer_shapes)[0]) for k in range(len(phase_ends) - 1)]
     summary = {"command": "switch", "runs": [_run_name(r) for r in loaded], "task": task_id, "task_kwargs": kwargs,
                "switch_times_s": [s * dt for s in switch_steps], "switch_steps": switch_steps, "seconds": steps * dt,
-               "steps": steps, "dt": dt, "seed": seed, "init_range": init_range or 0.1, "return": float(traj.returns()[0]),
+               "steps": steps, "dt": dt, "seed": seed,
+               "init_range": init_range or loaded[0].config.policy.init_weight_range, "return": float(traj.returns()[0]),
                "phases": phases, "distance_between_phase_end_weights": between,
                "explained_variance_ratio": pca["explained_variance_ratio"], "figures": [n for n, _ in figures]}
     write_json(folder / "summary.json", summary)

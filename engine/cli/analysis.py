@@ -123,7 +123,7 @@ def register(cli: click.Group) -> None:
     @click.option("--seconds", default=None, callback=_seconds,
                   help="Deployment length (s) [default: last switch + the phase before it; 50 s for the default].")
     @click.option("--init-range", type=float, default=None,
-                  help="Initial weights U(-r, r) [default: the kernels' U(-0.1, 0.1); the paper's switching runs use 1].")
+                  help="Initial weights U(-r, r) [default: RUN_A's policy.init_weight_range; the paper's switching runs use 1].")
     @click.option("--out", type=click.Path(file_okay=False), default=None, help="Output folder [default: RUN_A/switch].")
     @_SEED
     @_THREADS
