@@ -187,6 +187,41 @@ class _SplitPools:
         self.pools = []
 
 
+#: MuJoCo's per-simulation counters that set the cost of a step: active contacts, constraint rows
+#: and the main island's solver iterations (read after each env-step, i.e. its last mj_step).
+PHYSICS_COUNTERS = ("ncon", "nefc", "solver_niter")
+
+
+class _Counters:
+    """Sums of PHYSICS_COUNTERS over the simulations and steps of one untimed pass."""
+
+    def __init__(self):
+        self.sums = dict.fromkeys(PHYSICS_COUNTERS, 0.0)
+        self.samples = 0
+
+    def add(self, sims, ids) -> None:
+        for name in PHYSICS_COUNTERS:
+            values = sims.array(name)
+            values = values[:, 0] if values.ndim == 2 else values
+            self.sums[name] += float(values.sum() if ids is None else values[ids].sum())
+        self.samples += sims.num_envs if ids is None else len(ids)
+
+    def means(self) -> dict:
+        return {name: total / max(self.samples, 1) for name, total in self.sums.items()}
+
+
+def count_physics(candidate) -> dict:
+    """One untimed pass of a Physics or Replay candidate with the counters read after every step."""
+    counters = [_Counters() for _ in candidate.split.pools]
+    candidate.run(counters)
+    merged = _Counters()
+    for c in counters:
+        for name in PHYSICS_COUNTERS:
+            merged.sums[name] += c.sums[name]
+        merged.samples += c.samples
+    return merged.means()
+
+
 class Physics:
     """(a) the pools' raw backend: random controls in, task.apply_actions (frame_skip mj_steps) out."""
 
@@ -199,15 +234,18 @@ class Physics:
         batches = [rng.uniform(low, high, (population, pool.act_dim)) for _ in range(ACTION_BATCHES)]
         self.actions = [[np.ascontiguousarray(b[start:stop]) for b in batches] for start, stop in self.split.bounds]
 
-    def run(self) -> tuple[int, float]:
+    def run(self, counters: list | None = None) -> tuple[int, float]:
         for (start, stop), pool in zip(self.split.bounds, self.split.pools):
             pool.reset(np.arange(start, stop) + self.seed)
 
         def work(k: int) -> int:
             pool, actions = self.split.pools[k], self.actions[k]
             task, sims = pool.task, pool.sims
+            counter = None if counters is None else counters[k]
             for t in range(self.steps):
                 task.apply_actions(sims, actions[t % ACTION_BATCHES], None)
+                if counter is not None:
+                    counter.add(sims, None)
             return pool.num_envs * self.steps
 
         return self.split.timed(work)
@@ -315,16 +353,19 @@ class Replay:
                     local = ids[lo:hi] - start
                     self.steps[k].append((actions[lo:hi], None if len(local) == stop - start else local))
 
-    def run(self) -> tuple[int, float]:
+    def run(self, counters: list | None = None) -> tuple[int, float]:
         for (start, stop), pool in zip(self.split.bounds, self.split.pools):
             pool.reset(self.seeds[start:stop])
 
         def work(k: int) -> int:
             pool = self.split.pools[k]
             task, sims, env_steps = pool.task, pool.sims, 0
+            counter = None if counters is None else counters[k]
             for actions, ids in self.steps[k]:
                 task.apply_actions(sims, actions, ids)
                 env_steps += len(actions)
+                if counter is not None:
+                    counter.add(sims, ids)
             return env_steps
 
         return self.split.timed(work)
@@ -493,6 +534,9 @@ def measure_population(settings: Settings, population: int, obs_norm, dt: float,
         seeds, steps, cpu_split = candidates[f"engine/{settings.threads[-1]}"].record()
         for threads in settings.threads:
             candidates[f"replay/{threads}"] = Replay(settings.task, population, threads, seeds, steps, kwargs)
+        last = settings.threads[-1]
+        counts = {"random": count_physics(candidates[f"physics/{last}"]),
+                  "engine": count_physics(candidates[f"replay/{last}"])}
         if run_slow:
             candidates["reference"] = Reference(settings.task, population, settings.slow_steps, settings.seed,
                                                 obs_norm, dt)
@@ -516,6 +560,7 @@ def measure_population(settings: Settings, population: int, obs_norm, dt: float,
                                  "engine": cpu_med[f"engine/{threads}"],
                                  "reference": cpu_med.get("reference"), "older": cpu_med.get("older")},
             engine_cpu_split=cpu_split, engine_cpu_split_threads=settings.threads[-1],
+            physics_counters=counts,
             ranges={name: _range(values) for name, values in rates.items()
                     if name in (f"physics/{threads}", f"replay/{threads}", f"engine/{threads}", "reference", "older")},
         ))
@@ -677,6 +722,15 @@ def format_report(report: dict) -> str:
                      f"({_share(split['kernel'], physics)}) | {split['engine_rest']:.2f} "
                      f"({_share(split['engine_rest'], physics)}); all but physics "
                      f"{_share(split['pool_obs_reward'] + split['kernel'] + split['engine_rest'], physics)} of physics")
+    lines.append("why (a*) costs more than (a): MuJoCo's counters after each env-step (one untimed pass each), "
+                 "random actions -> the engine's actions")
+    for row in report["rows"]:
+        if row["threads"] != row["engine_cpu_split_threads"] or "physics_counters" not in row:
+            continue
+        r, e = row["physics_counters"]["random"], row["physics_counters"]["engine"]
+        lines.append(f"{row['P']:>6}      contacts {r['ncon']:.2f} -> {e['ncon']:.2f}, constraint rows "
+                     f"{r['nefc']:.1f} -> {e['nefc']:.1f}, solver iterations {r['solver_niter']:.2f} -> "
+                     f"{e['solver_niter']:.2f}")
     load = report.get("load_average")
     if load:
         lines.append(f"load average (1 min) at start {load['start']:.2f}, at end {load['end']:.2f}")

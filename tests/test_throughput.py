@@ -165,3 +165,34 @@ def test_obs_accumulator_matches_batch_statistics_and_drops_nonfinite_rows():
     assert split[0] == count
     np.testing.assert_array_equal(split[1], mean)
     np.testing.assert_array_equal(split[2], m2)
+
+
+def test_physics_counters_are_mujocos_own():
+    """The bench's contact / constraint / solver-iteration means equal plain MjData stepping."""
+    import mujoco
+
+    from engine.throughput import ACTION_BATCHES, Physics, count_physics
+
+    physics = Physics("HalfCheetah-v5", 3, 1, 30, seed=5, kwargs={})
+    try:
+        counts = count_physics(physics)
+        pool = physics.split.pools[0]
+        pool.reset(np.arange(3) + 5)       # the state count_physics started from
+        qpos, qvel = pool.sims.qpos.copy(), pool.sims.qvel.copy()
+        model = pool.models[0]
+        sums = dict(ncon=0.0, nefc=0.0, solver_niter=0.0)
+        for i in range(3):
+            data = mujoco.MjData(model)
+            data.qpos[:], data.qvel[:] = qpos[i], qvel[i]
+            mujoco.mj_forward(model, data)
+            for t in range(30):
+                data.ctrl[:] = physics.actions[0][t % ACTION_BATCHES][i]
+                mujoco.mj_step(model, data, nstep=pool.task.frame_skip)
+                sums["ncon"] += data.ncon
+                sums["nefc"] += data.nefc
+                sums["solver_niter"] += data.solver_niter[0]
+    finally:
+        physics.close()
+    for name, total in sums.items():
+        assert counts[name] == pytest.approx(total / 90), name
+    assert counts["ncon"] > 0     # the cheetah touches the floor
