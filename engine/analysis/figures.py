@@ -48,10 +48,21 @@ def weights_over_time(times, weights, indices, marks=(), title="Plastic weights"
     return fig
 
 
-def plasticity(times, dW, marks=(), title="Total plasticity", log=False, mark_label=None) -> Figure:
+def _at_updates(times, dW, every: int):
+    """dW at the Hebbian updates only (steps 0, tau, 2 tau, ...): in between it is 0 by construction,
+    and plotting those zeros draws a comb instead of the plasticity's course."""
+    every = max(1, int(every))
+    return np.asarray(times)[::every], np.asarray(dW)[..., ::every]
+
+
+def _dw_label(every: int) -> str:
+    return r"$\Delta W_t$" + (f" (updates, every {int(every)} steps)" if every > 1 else "")
+
+
+def plasticity(times, dW, marks=(), title="Total plasticity", log=False, mark_label=None, every: int = 1) -> Figure:
     fig, ax = _figure(8, 3)
     ax = ax[0, 0]
-    ax.plot(times, dW, lw=1)
+    ax.plot(*_at_updates(times, dW, every), lw=1)
     _vlines(ax, marks, color="r", label=mark_label)
     if mark_label and len(marks):
         ax.legend(fontsize=8)
@@ -59,6 +70,8 @@ def plasticity(times, dW, marks=(), title="Total plasticity", log=False, mark_la
         ax.set_yscale("symlog", linthresh=1e-4)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(r"$\Delta W_t=\sum_k\|W^k_t-W^k_{t-1}\|_2$")
+    if every > 1:
+        ax.set_xlabel(f"time (s); at the Hebbian updates, every {int(every)} steps")
     ax.set_title(title)
     return fig
 
@@ -111,7 +124,7 @@ def spectra(freqs_a, amp_a, dom_a, freqs_w, amp_w, dom_w) -> Figure:
     return fig
 
 
-def freeze(times, frozen, control, freeze_time, dW_frozen=None, dW_control=None) -> Figure:
+def freeze(times, frozen, control, freeze_time, dW_frozen=None, dW_control=None, every: int = 1) -> Figure:
     rows = 2 if dW_frozen is not None else 1
     fig, axes = _figure(8, 2.8 * rows, nrows=rows, sharex=True)
     ax = axes[0, 0]
@@ -123,10 +136,10 @@ def freeze(times, frozen, control, freeze_time, dW_frozen=None, dW_control=None)
     ax.set_title("Freeze experiment: Hebbian updates stopped, forward passes go on")
     if dW_frozen is not None:
         ax = axes[1, 0]
-        ax.plot(times, dW_control, lw=1, label="plastic (control)")
-        ax.plot(times, dW_frozen, lw=1, label="frozen")
+        ax.plot(*_at_updates(times, dW_control, every), lw=1, label="plastic (control)")
+        ax.plot(*_at_updates(times, dW_frozen, every), lw=1, label="frozen")
         _vlines(ax, [freeze_time], color="r")
-        ax.set_ylabel(r"$\Delta W_t$")
+        ax.set_ylabel(_dw_label(every))
     axes[-1, 0].set_xlabel("time (s)")
     return fig
 
@@ -193,7 +206,7 @@ def convergence(ratios, rho, member_fractions, member_labels) -> Figure:
 
 
 def perturbation(times, rewards, smoothed, dW, collision_time, contact_times=(), recovery_time=None,
-                 distance=None, weight_times=None) -> Figure:
+                 distance=None, weight_times=None, every: int = 1) -> Figure:
     rows = 3 if distance is not None else 2
     fig, axes = _figure(9, 2.6 * rows, nrows=rows, sharex=True)
     ax = axes[0, 0]
@@ -210,8 +223,8 @@ def perturbation(times, rewards, smoothed, dW, collision_time, contact_times=(),
     ax.legend(fontsize=8, loc="lower right")
     ax.set_title("Perturbation: collision (red dashed, contact shaded), recovery (green dotted)")
     ax = axes[1, 0]
-    ax.plot(times, dW, lw=1)
-    ax.set_ylabel(r"$\Delta W_t$")
+    ax.plot(*_at_updates(times, dW, every), lw=1)
+    ax.set_ylabel(_dw_label(every))
     if distance is not None:
         ax = axes[2, 0]
         ax.plot(weight_times, distance, lw=1, color="C3")
@@ -220,7 +233,7 @@ def perturbation(times, rewards, smoothed, dW, collision_time, contact_times=(),
     return fig
 
 
-def switching(times, velocity, targets, switch_times, dW=None) -> Figure:
+def switching(times, velocity, targets, switch_times, dW=None, every: int = 1) -> Figure:
     rows = 2 if dW is not None else 1
     fig, axes = _figure(9, 3 * rows, nrows=rows, sharex=True)
     ax = axes[0, 0]
@@ -235,9 +248,9 @@ def switching(times, velocity, targets, switch_times, dW=None) -> Figure:
     ax.set_title("Attractor switching")
     if dW is not None:
         ax = axes[1, 0]
-        ax.plot(times, dW, lw=1)
+        ax.plot(*_at_updates(times, dW, every), lw=1)
         _vlines(ax, switch_times, color="r")
-        ax.set_ylabel(r"$\Delta W_t$")
+        ax.set_ylabel(_dw_label(every))
     axes[-1, 0].set_xlabel("time (s)")
     return fig
 

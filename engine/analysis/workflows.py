@@ -245,7 +245,7 @@ def analyze(run, genome="best", seconds: float = 10.0, rho: float | None = None,
                               folder, "weights.png"), "Trajectories of randomly chosen plastic weights."))
     figures.append((figs.save(figs.plasticity(st, dW, title=f"Total plasticity; verdict: "
                                               f"{'fixed point' if verdict['fixed_point'] else 'limit cycle / no convergence'}"
-                                              f" (late/early = {verdict['ratio']:.3g}, rho = {rho:g})"),
+                                              f" (late/early = {verdict['ratio']:.3g}, rho = {rho:g})", every=tau),
                               folder, "plasticity.png"), "Total plasticity dW_t, summed over layers."))
     pca = shared_pca([W])
     figures.append((figs.save(figs.pca_trajectory(pca["embedding"], wt, explained=pca["explained_variance_ratio"],
@@ -280,7 +280,7 @@ def analyze(run, genome="best", seconds: float = 10.0, rho: float | None = None,
     dW_frozen = total_plasticity(traj.rollout_weights(1), traj.layer_shapes)
     freeze = freeze_effect(frozen_rewards, freeze_step, control_rewards)
     freeze.update({"freeze_time_s": freeze_step * dt, "max_dW_after_freeze": float(dW_frozen[freeze_step:].max())})
-    figures.append((figs.save(figs.freeze(st, frozen_rewards, control_rewards, freeze_step * dt, dW_frozen, dW),
+    figures.append((figs.save(figs.freeze(st, frozen_rewards, control_rewards, freeze_step * dt, dW_frozen, dW, every=tau),
                               folder, "freeze.png"), "Step reward with Hebbian updates frozen at the red line, against the plastic rollout."))
 
     # self-distance
@@ -421,7 +421,7 @@ def perturb(run, mass="50kg", seconds: float = 50.0, force: float | None = None,
     recovery = None if result.get("recovery_time_s") is None else c_time + result["recovery_time_s"]
     d_pre = distance_to(W, W[result["collision_step"]], traj.layer_shapes) if result["hit"] else None
     figures.append((figs.save(figs.perturbation(traj.step_times[:L], rewards, smooth, dW, c_time, contact_times, recovery,
-                                                d_pre, traj.weight_times[:L + 1]), folder, "perturbation.png"),
+                                                d_pre, traj.weight_times[:L + 1], every=tau), folder, "perturbation.png"),
                     "Step reward (1 s trailing mean in blue), total plasticity and distance to the pre-collision weights."))
     idx, D = self_distance(W, traj.layer_shapes, max_snapshots=max_snapshots)
     figures.append((figs.save(figs.self_distance(traj.weight_times[idx], D, [c_time] if c_time else []), folder,
@@ -508,7 +508,8 @@ def switch(runs: Sequence, at="16.6s,33.3s", seconds: float | None = None, seed:
     pca = shared_pca([W])
     labels = [f"{Path(_run_name(r)).name}" + (f" ({t:g} m/s)" if t is not None else "") for r, t in zip(loaded, targets)]
     figures = [
-        (figs.save(figs.switching(traj.step_times[:L], vel, targets, [s * dt for s in switch_steps], dW), folder,
+        (figs.save(figs.switching(traj.step_times[:L], vel, targets, [s * dt for s in switch_steps], dW,
+                                   every=_tau(first)), folder,
                    "velocity.png"), "Forward velocity (targets dashed) and total plasticity; coefficients swapped at the red lines."),
         (figs.save(figs.pca_trajectory(pca["embedding"], traj.weight_times[:L + 1], colors=phase_of_snapshot, labels=labels,
                                        explained=pca["explained_variance_ratio"], title="PCA of the weights, by phase"),
