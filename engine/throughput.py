@@ -1,6 +1,8 @@
 """`python run.py bench`: env-steps/s of the engine against physics alone and against the peers' ways.
 
-For each population size P, in one process, interleaved and repeated (medians):
+For each population size P, in one process, interleaved and repeated (medians; each ratio is the
+median over rounds of the ratio within a round, the engine run next to its physics floors, since a
+shared machine's speed drifts between rounds far more than between neighbouring runs):
 
 (a) physics   the same simulations (the task's env pools, their raw backend; at T threads split
               as the engine's lanes: T single-threaded pools stepped by T threads, faster than one
@@ -8,8 +10,9 @@ For each population size P, in one process, interleaved and repeated (medians):
 (a*) same     physics alone on exactly (b)'s simulations: the engine's reset seeds and the actions
               it applied (recorded in one untimed evaluation) written to the controls and stepped,
               nothing else; bit for bit the same trajectories. Smooth policy actions make the
-              cheetah run and touch the ground more than i.i.d. noise does, which costs ~10 % more
-              physics per step (measured on HalfCheetah), so b/a* is the honest "everything but the
+              cheetah run and touch the ground more than i.i.d. noise does (HalfCheetah: twice
+              the contacts and constraint rows, ~15 % more physics CPU per step; the report
+              prints MuJoCo's counters), so b/a* is the honest "everything but the
               physics" ratio, b/a the one with random actions.
 (b) engine    `Evaluator.evaluate` with HAN condition E (window 10, update_every 4, max
               normalization, float32), observation normalization and statistics, rewards and
@@ -518,7 +521,7 @@ def priming_norm(task: str, steps: int, seed: int):
 
 def measure_population(settings: Settings, population: int, obs_norm, dt: float,
                        progress: Callable[[str], None] | None = None) -> list[dict]:
-    """One row per thread count: medians of (a)-(d) and their ratios."""
+    """One row per thread count: medians of (a)-(d) and their paired ratios."""
     from engine import config as cfg
 
     kwargs = cfg.resolve(task=settings.task).task.kwargs
@@ -541,20 +544,33 @@ def measure_population(settings: Settings, population: int, obs_norm, dt: float,
             candidates["reference"] = Reference(settings.task, population, settings.slow_steps, settings.seed,
                                                 obs_norm, dt)
             candidates["older"] = Older(settings.task, population, settings.slow_steps, settings.seed, obs_norm, dt)
+        # each engine between its two physics floors, so that a pair's runs are close in time
+        order = [f"{kind}/{t}" for t in settings.threads for kind in ("physics", "engine", "replay")]
+        candidates = {name: candidates[name] for name in order + [n for n in candidates if n not in order]}
         rates, cpu = interleaved(candidates, settings.repeats, progress)
     finally:
         for candidate in candidates.values():
             candidate.close()
     med = {name: statistics.median(values) for name, values in rates.items()}
     cpu_med = {name: statistics.median(values) for name, values in cpu.items()}
+
+    def paired(x: str, y: str) -> float | None:
+        """Median over rounds of the ratio within each round: the machine's speed drifts between
+        rounds far more than between two neighbouring runs, and the pairs cancel that drift."""
+        if x not in rates or y not in rates:
+            return None
+        return statistics.median(bx / by for bx, by in zip(rates[x], rates[y]))
+
     rows = []
     for threads in settings.threads:
         a, a_same, b = med[f"physics/{threads}"], med[f"replay/{threads}"], med[f"engine/{threads}"]
         c, d = med.get("reference"), med.get("older")
+        engine = f"engine/{threads}"
         rows.append(dict(
             P=population, threads=threads, physics=a, physics_same_actions=a_same, engine=b, reference=c, older=d,
-            b_over_a=b / a, b_over_a_same=b / a_same, b_over_c=None if c is None else b / c,
-            b_over_d=None if d is None else b / d, engine_us_per_individual_step=1e6 / b,
+            b_over_a=paired(engine, f"physics/{threads}"), b_over_a_same=paired(engine, f"replay/{threads}"),
+            b_over_c=paired(engine, "reference"), b_over_d=paired(engine, "older"),
+            engine_us_per_individual_step=1e6 / b,
             cpu_us_per_env_step={"physics": cpu_med[f"physics/{threads}"],
                                  "physics_same_actions": cpu_med[f"replay/{threads}"],
                                  "engine": cpu_med[f"engine/{threads}"],
@@ -689,7 +705,8 @@ def format_report(report: dict) -> str:
     s = report["settings"]
     lines = [
         f"{s['task']}, HAN condition {CONDITION} (window 10, update_every 4, max-norm, float32), "
-        f"env-steps/s, median of {s['repeats']} interleaved repeats; {report['cpus']} CPUs",
+        f"env-steps/s, median of {s['repeats']} interleaved repeats (ratios: median of the "
+        f"per-round ratios); {report['cpus']} CPUs",
         f"(a) physics alone and (b) engine: {s['steps']}-step rollouts; (c) make_vec + numpy and (d) per-individual "
         f"gymnasium + numpy: {s['slow_steps']}-step rollouts"
         + ("" if s["force_slow"] else f", P <= {s['slow_max_population']} only"),
