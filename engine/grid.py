@@ -91,15 +91,14 @@ def write_tables(out: Path, cells, windows, hebb_hz) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(1.2 * len(hebb_hz) + 2, 0.8 * len(windows) + 1.5))
-    image = ax.imshow(table, cmap="viridis", aspect="auto")
+    image = ax.imshow(table, origin="lower", cmap="viridis", aspect="auto")
     ax.set_xticks(range(len(hebb_hz)), [f"{hz:g}" for hz in hebb_hz])
     ax.set_yticks(range(len(windows)), [str(w) for w in windows])
     ax.set_xlabel("f_hebb (Hz)")
     ax.set_ylabel("window M")
-    for i in range(len(windows)):
-        for j in range(len(hebb_hz)):
-            if not np.isnan(table[i, j]):
-                ax.text(j, i, f"{table[i, j]:.0f}", ha="center", va="center", color="w")
+    from engine.analysis.figures import label_cells
+
+    label_cells(ax, image, table)
     fig.colorbar(image, ax=ax, label="final best fitness")
     fig.tight_layout()
     png = io.BytesIO()

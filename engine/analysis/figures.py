@@ -255,6 +255,19 @@ def switching(times, velocity, targets, switch_times, dW=None, every: int = 1) -
     return fig
 
 
+def label_cells(ax, image, data) -> None:
+    """Each finite cell's value written on it, dark on light colours and light on dark ones."""
+    for i in range(data.shape[0]):
+        for j in range(data.shape[1]):
+            value = data[i, j]
+            if not np.isfinite(value):
+                continue
+            r, g, b, _ = image.cmap(image.norm(value))
+            color = "k" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "w"
+            ax.text(j, i, f"{value:.2f}" if abs(value) < 100 else f"{value:.0f}", ha="center", va="center",
+                    color=color, fontsize=8)
+
+
 def grid_heatmaps(windows, hzs, ratio, fitness) -> Figure:
     fig, axes = _figure(11, 4.2, ncols=2)
     for ax, data, title, cmap in ((axes[0, 0], ratio, "Fraction converging (fixed point)", "viridis"),
@@ -266,11 +279,7 @@ def grid_heatmaps(windows, hzs, ratio, fitness) -> Figure:
         ax.set_xlabel("f_hebb (Hz)")
         ax.set_ylabel("M (window)")
         ax.set_title(title)
-        for i in range(data.shape[0]):
-            for j in range(data.shape[1]):
-                if np.isfinite(data[i, j]):
-                    ax.text(j, i, f"{data[i, j]:.2f}" if abs(data[i, j]) < 100 else f"{data[i, j]:.0f}",
-                            ha="center", va="center", color="w", fontsize=8)
+        label_cells(ax, im, data)
     return fig
 
 
