@@ -281,13 +281,14 @@ class Engine:
         stepped the simulations with ((float32 (n, act_dim), global ids or None for all)), and where
         its CPU time went: us per env-step of each lane thread's time (`time.thread_time`) in the
         physics (the backend's step), in the rest of `Pool.step` (observations, rewards, flags), in
-        the policy kernel and in everything else (resets, genome loading, normalization,
-        statistics, bookkeeping), summed over the lanes."""
+        the policy kernel, in the once-per-rollout setup (env resets with Gymnasium's seeding,
+        genome loading, W0 draws; it shrinks with the rollout length) and in everything else
+        (normalization, statistics, bookkeeping), summed over the lanes."""
         from engine.evaluate import _ENV_STREAM, rollout_seeds
 
         lanes = self.evaluator.lanes
         records: list[list] = [[] for _ in lanes]
-        clocks = [dict(physics=0.0, pool=0.0, kernel=0.0, lane=0.0) for _ in lanes]
+        clocks = [dict(physics=0.0, pool=0.0, kernel=0.0, setup=0.0, lane=0.0) for _ in lanes]
 
         def clocked(fn, clock, key):
             def timed(*args, **kwargs):
@@ -308,19 +309,24 @@ class Engine:
             lane.pool.step = step
             lane.pool.sims.step = clocked(lane.pool.sims.step, clock, "physics")
             lane.policy.step = clocked(lane.policy.step, clock, "kernel")
+            lane.pool.reset = clocked(lane.pool.reset, clock, "setup")
+            lane.policy.reset = clocked(lane.policy.reset, clock, "setup")
+            lane.policy.set_genomes = clocked(lane.policy.set_genomes, clock, "setup")
             lane.run = clocked(lane.run, clock, "lane")
         try:
             result_steps, _ = self.run()
         finally:
             for lane in lanes:
                 del lane.pool.step, lane.pool.sims.step, lane.policy.step, lane.run
+                del lane.pool.reset, lane.policy.reset, lane.policy.set_genomes
         per = 1e6 / max(result_steps, 1)
         physics = sum(c["physics"] for c in clocks)
         pool_rest = sum(c["pool"] for c in clocks) - physics
         kernel = sum(c["kernel"] for c in clocks)
-        other = sum(c["lane"] for c in clocks) - physics - pool_rest - kernel
+        setup = sum(c["setup"] for c in clocks)
+        other = sum(c["lane"] for c in clocks) - physics - pool_rest - kernel - setup
         cpu_split = {"physics": physics * per, "pool_obs_reward": pool_rest * per, "kernel": kernel * per,
-                     "engine_rest": other * per}
+                     "setup": setup * per, "engine_rest": other * per}
         steps = []
         for t in range(max(len(record) for record in records)):
             parts = [(lane, record[t]) for lane, record in zip(lanes, records) if t < len(record)]
@@ -728,17 +734,17 @@ def format_report(report: dict) -> str:
                      f"(b) {c['engine']:.2f}  (c) {_cpu(c['reference'])}  (d) {_cpu(c['older'])}  "
                      f"engine work over its physics: {_over(c['engine'], c['physics_same_actions'])}")
     lines.append("where (b)'s CPU goes (one untimed evaluation, each lane thread's CPU time, us per env-step): "
-                 "physics | rest of Pool.step (obs, reward, flags) | policy kernel | rest of the engine")
+                 "physics | rest of Pool.step (obs, reward, flags) | policy kernel | per-rollout setup (resets, "
+                 "genomes, W0) | rest of the engine")
     for row in report["rows"]:
         if row["threads"] != row["engine_cpu_split_threads"]:
             continue
         split = row["engine_cpu_split"]
         physics = split["physics"]
-        lines.append(f"{row['P']:>6} {row['threads']:>3}  {physics:.2f} | {split['pool_obs_reward']:.2f} "
-                     f"({_share(split['pool_obs_reward'], physics)}) | {split['kernel']:.2f} "
-                     f"({_share(split['kernel'], physics)}) | {split['engine_rest']:.2f} "
-                     f"({_share(split['engine_rest'], physics)}); all but physics "
-                     f"{_share(split['pool_obs_reward'] + split['kernel'] + split['engine_rest'], physics)} of physics")
+        parts = ("pool_obs_reward", "kernel", "setup", "engine_rest")
+        lines.append(f"{row['P']:>6} {row['threads']:>3}  {physics:.2f} | "
+                     + " | ".join(f"{split[k]:.2f} ({_share(split[k], physics)})" for k in parts)
+                     + f"; all but physics {_share(sum(split[k] for k in parts), physics)} of physics")
     lines.append("why (a*) costs more than (a): MuJoCo's counters after each env-step (one untimed pass each), "
                  "random actions -> the engine's actions")
     for row in report["rows"]:

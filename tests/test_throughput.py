@@ -36,6 +36,11 @@ def test_bench_command_writes_the_report_as_json(tmp_path):
         slow = row["P"] <= 4
         for key in ("reference", "older", "b_over_c", "b_over_d"):
             assert (isinstance(row[key], float) and row[key] > 0) if slow else row[key] is None, (key, row)
+        split = row["engine_cpu_split"]
+        assert set(split) == {"physics", "pool_obs_reward", "kernel", "setup", "engine_rest"}
+        assert split["physics"] > 0 and split["kernel"] > 0 and split["setup"] > 0, split
+        counters = row["physics_counters"]
+        assert set(counters) == {"random", "engine"} and all(c["nefc"] >= 0 for c in counters.values())
     assert [m["P"] for m in report["memory"]] == [4, 6] and all(m["peak_rss_mib"] > 0 for m in report["memory"])
     assert report["process_peak_rss_mib"] > 0 and "VmHWM" in report["memory_method"]
     assert report["startup"] is None
