@@ -47,8 +47,9 @@ def prepare_run_dir(out: Path, config: cfg.EvolveConfig, resume: bool) -> cfg.Ev
         if not config_path.exists():
             raise RunFolderError(f"--resume: {out} is not a run folder (no config.json)")
         stored = runs.read_config(out)
-        # Only the length of a run may change on resume; everything else is the stored config.
-        return dataclasses.replace(stored, generations=max(stored.generations, config.generations))
+        # Only the length of a run may change on resume (longer or shorter; a run already past
+        # the new length just finishes); everything else is the stored config.
+        return dataclasses.replace(stored, generations=config.generations)
     if config_path.exists():
         raise RunFolderError(f"--out {out} already holds a run; pass --resume to continue it or choose another --out")
     out.mkdir(parents=True, exist_ok=True)

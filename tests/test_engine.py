@@ -194,6 +194,20 @@ def test_sigkill_then_resume_matches_an_uninterrupted_run(tmp_path):
                                   runs.load_run(tmp_path / "whole").best_genome)
 
 
+def test_resume_may_lengthen_or_shorten_a_run(tmp_path):
+    import dataclasses
+
+    config = small_config(generations=2)
+    evolve(config, tmp_path / "run")
+    longer = evolve(dataclasses.replace(config, generations=4), tmp_path / "run", resume=True)
+    assert longer["generations"] == 4 and len(runs.read_log(tmp_path / "run")) == 4
+    assert runs.read_config(tmp_path / "run").generations == 4
+    shorter = evolve(dataclasses.replace(config, generations=3), tmp_path / "run", resume=True)
+    assert shorter["finished"] and len(runs.read_log(tmp_path / "run")) == 4   # nothing is undone
+    evolve(dataclasses.replace(config, generations=4), tmp_path / "whole")
+    assert comparable_log(runs.read_log(tmp_path / "run")) == comparable_log(runs.read_log(tmp_path / "whole"))
+
+
 def test_swimmer_learns_within_a_few_generations(tmp_path):
     config = small_config(generations=12, threads=0, strategy={"population": 32}, task={"steps": 200})
     evolve(config, tmp_path / "run")
