@@ -126,7 +126,7 @@ def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
                "sigma_mean": float(strategy.sigma_mean), "diverged": int((~finite).sum()),
                "env_steps": int(result.env_steps), "wall_s": round(wall, 3),
                "env_steps_per_s": round(result.env_steps / max(wall, 1e-9), 1),
-               "eta_s": round(wall_total / (generation + 1 - start_generation) * remaining, 1)}
+               "eta_s": round(wall_total / (generation + 1) * remaining, 1)}
         log.append(row)
         runs.write_log(out, log)
         _save_latest(out, strategy, obs_norm, solutions, result.fitness, generation + 1,
