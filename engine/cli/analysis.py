@@ -194,7 +194,8 @@ def register(cli: click.Group) -> None:
         summary = _call(run_gait, list(run_dirs), rollouts=rollouts, seconds=seconds, rho=rho, seed=seed, out=out,
                         threads=_threads(threads))
         for e in summary["runs"]:
-            click.echo(f"{e['run']}: v_x {e['mean_velocity']:.3f} m/s, mean foot air time {e['mean_air_time']:.3f} s, {e['attractor']}")
+            air = "n/a" if e["mean_air_time"] is None else f"{e['mean_air_time']:.3f} s"
+            click.echo(f"{e['run']}: v_x {e['mean_velocity']:.3f} m/s, mean foot air time {air}, {e['attractor']}")
         click.echo("written: summary.json, gait.png, index.html")
 
     @cli.command()
