@@ -68,10 +68,8 @@ def plasticity(times, dW, marks=(), title="Total plasticity", log=False, mark_la
         ax.legend(fontsize=8)
     if log:
         ax.set_yscale("symlog", linthresh=1e-4)
-    ax.set_xlabel("time (s)")
+    ax.set_xlabel("time (s)" + (f"; at the Hebbian updates, every {int(every)} steps" if every > 1 else ""))
     ax.set_ylabel(r"$\Delta W_t=\sum_k\|W^k_t-W^k_{t-1}\|_2$")
-    if every > 1:
-        ax.set_xlabel(f"time (s); at the Hebbian updates, every {int(every)} steps")
     ax.set_title(title)
     return fig
 
