@@ -150,15 +150,12 @@ def _initial_weights(layer_shapes, weight_seeds: np.ndarray, initial_weights):
     if initial_weights is None:
         return None
     if np.isscalar(initial_weights):
+        from kernels._common import initial_weights as draw
+
         r = float(initial_weights)
         if not (np.isfinite(r) and r > 0):
             raise ValueError(f"initial_weights range must be a positive number; got {initial_weights!r}")
-        out = [np.empty((len(weight_seeds), o, i)) for o, i in layer_shapes]
-        for p, seed in enumerate(weight_seeds.tolist()):
-            rng = np.random.default_rng(int(seed))
-            for layer, (o, i) in zip(out, layer_shapes):
-                layer[p] = rng.uniform(-r, r, (o, i))
-        return out
+        return draw(layer_shapes, len(weight_seeds), np.asarray(weight_seeds), r)   # the kernels' own streams
     return list(initial_weights)
 
 
