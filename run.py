@@ -2,6 +2,7 @@
 
 Each command lives in a module of `engine.cli` that exposes `register(cli)`.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -21,7 +22,7 @@ for _module in COMMAND_MODULES:
     try:
         importlib.import_module(_module).register(cli)
     except ModuleNotFoundError as error:
-        if error.name != _module:      # a missing dependency inside a command module is a real error
+        if error.name != _module:  # a missing dependency inside a command module is a real error
             raise
 
 if __name__ == "__main__":

@@ -74,7 +74,8 @@ def main(argv=None) -> None:
         floor = statistics.median(rates["physics alone"])
         for name, values in rates.items():
             med = statistics.median(values)
-            print(f"{threads:>7}  {name:<14} {med:>19,.0f}  {min(values):>8,.0f}-{max(values):<8,.0f}  {med / floor:>9.0%}")
+            spread = f"{min(values):>8,.0f}-{max(values):<8,.0f}"
+            print(f"{threads:>7}  {name:<14} {med:>19,.0f}  {spread}  {med / floor:>9.0%}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ The same as `python run.py bench kernels` (the measuring code is `engine.bench.k
 17-16-6 HalfCheetah net, window 10, update_every 4, max normalization, float32; medians of
 interleaved repeats.
 """
+
 from __future__ import annotations
 
 import sys

@@ -7,6 +7,7 @@
 The same as `python run.py bench` (the measuring code is `engine.throughput`; see its docstring
 for what (a), (a*), (b), (c) and (d) are and how they are timed).
 """
+
 from __future__ import annotations
 
 import sys

@@ -4,11 +4,12 @@
 (`kernels.reference.ReferenceHebbianMLP` in float32) for the 17-16-6 HalfCheetah net under
 condition E (window 10, update_every 4, max normalization).
 """
+
 from __future__ import annotations
 
 import statistics
 import time
-from typing import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -18,8 +19,8 @@ KERNEL_CONDITION = dict(window=10, update_every=4, normalization="max")
 DEFAULT_POPULATIONS = (128, 512, 2048, 8192)
 DEFAULT_STEPS = 100
 DEFAULT_REPEATS = 5
-OBS_POOL = 8          # distinct observation batches cycled through (generated before timing)
-WARMUP_STEPS = 8      # compiles the kernel and wakes the threads; two update cycles
+OBS_POOL = 8  # distinct observation batches cycled through (generated before timing)
+WARMUP_STEPS = 8  # compiles the kernel and wakes the threads; two update cycles
 
 
 def _seconds(step: Callable, observations: Sequence[np.ndarray], steps: int) -> float:
@@ -41,14 +42,19 @@ def time_steps(candidates: dict[str, Callable], observations, steps: int, repeat
         _seconds(candidates[name], observations, WARMUP_STEPS)
     seconds: dict[str, list[float]] = {name: [] for name in names}
     for r in range(repeats):
-        for name in (names if r % 2 == 0 else names[::-1]):
+        for name in names if r % 2 == 0 else names[::-1]:
             seconds[name].append(_seconds(candidates[name], observations, steps))
     return seconds
 
 
-def kernel_rows(populations: Iterable[int] = DEFAULT_POPULATIONS, steps: int = DEFAULT_STEPS,
-                repeats: int = DEFAULT_REPEATS, threads: int | None = None, seed: int = 0,
-                taichi_factory: Callable | None = None) -> list[dict]:
+def kernel_rows(
+    populations: Iterable[int] = DEFAULT_POPULATIONS,
+    steps: int = DEFAULT_STEPS,
+    repeats: int = DEFAULT_REPEATS,
+    threads: int | None = None,
+    seed: int = 0,
+    taichi_factory: Callable | None = None,
+) -> list[dict]:
     """Microseconds per individual-step of `kernels.HebbianMLP` and of its numpy twin, per population.
 
     Returns one dict per population: ``P``, ``taichi_us``, ``numpy_us`` (medians over `repeats`
@@ -79,16 +85,24 @@ def kernel_rows(populations: Iterable[int] = DEFAULT_POPULATIONS, steps: int = D
         taichi = [s * per for s in seconds["taichi"]]
         numpy_ = [s * per for s in seconds["numpy"]]
         taichi_us, numpy_us = statistics.median(taichi), statistics.median(numpy_)
-        rows.append(dict(P=int(P), taichi_us=taichi_us, numpy_us=numpy_us, ratio=numpy_us / taichi_us,
-                         taichi_range=(min(taichi), max(taichi)), numpy_range=(min(numpy_), max(numpy_)),
-                         threads=_thread_mode(net)))
+        rows.append(
+            dict(
+                P=int(P),
+                taichi_us=taichi_us,
+                numpy_us=numpy_us,
+                ratio=numpy_us / taichi_us,
+                taichi_range=(min(taichi), max(taichi)),
+                numpy_range=(min(numpy_), max(numpy_)),
+                threads=_thread_mode(net),
+            )
+        )
         if hasattr(net, "close"):
             net.close()
     return rows
 
 
 def _thread_mode(net) -> str:
-    """"1", "2", ... or, for a net that picks per step (`adaptive_threads`), "1|2 (x% on 2)"."""
+    """ "1", "2", ... or, for a net that picks per step (`adaptive_threads`), "1|2 (x% on 2)"."""
     threads = getattr(net, "threads", 1)
     if getattr(net, "adaptive_threads", False):
         return f"1|{threads} ({net.parallel_share():.0%} on {threads})"
@@ -113,6 +127,8 @@ def format_kernel_table(rows: list[dict], steps: int, repeats: int) -> str:
     for row in rows:
         t_lo, t_hi = row["taichi_range"]
         n_lo, n_hi = row["numpy_range"]
-        lines.append(f"{row['P']:>6} {row['taichi_us']:>10.3f} {f'{t_lo:.3f}-{t_hi:.3f}':>15} "
-                     f"{row['numpy_us']:>10.3f} {f'{n_lo:.3f}-{n_hi:.3f}':>15} {row['ratio']:>6.2f}x  {row['threads']}")
+        lines.append(
+            f"{row['P']:>6} {row['taichi_us']:>10.3f} {f'{t_lo:.3f}-{t_hi:.3f}':>15} "
+            f"{row['numpy_us']:>10.3f} {f'{n_lo:.3f}-{n_hi:.3f}':>15} {row['ratio']:>6.2f}x  {row['threads']}"
+        )
     return "\n".join(lines)

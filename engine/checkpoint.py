@@ -19,6 +19,7 @@ scalars (int, float, str, bool, None) go to the JSON metadata, keys are joined w
 Non-finite floats (a best fitness of -inf) are encoded as ``{"__float__": "-inf"}`` so the JSON
 stays standard; Python ints of any size (PCG64 state is 128-bit) are exact in JSON.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -27,8 +28,9 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -257,9 +259,7 @@ def load_checkpoint_meta(path: str | os.PathLike) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- nested state
-def flatten_state(
-    prefix: str, state: Mapping[str, Any]
-) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def flatten_state(prefix: str, state: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Split a nested state dict into ``(arrays, scalars)`` with keys ``prefix/a/b``.
 
     Arrays (numpy arrays, including 0-d) go to ``arrays``; int, float, str, bool and None go to
@@ -293,9 +293,7 @@ def flatten_state(
     return arrays, scalars
 
 
-def unflatten_state(
-    prefix: str, arrays: Mapping[str, np.ndarray], scalars: Mapping[str, Any]
-) -> dict[str, Any]:
+def unflatten_state(prefix: str, arrays: Mapping[str, np.ndarray], scalars: Mapping[str, Any]) -> dict[str, Any]:
     """Rebuild the nested dict that ``flatten_state(prefix, ...)`` split; other keys are ignored."""
     prefix = prefix.strip(SEPARATOR)
     head = f"{prefix}{SEPARATOR}" if prefix else ""
@@ -306,7 +304,7 @@ def unflatten_state(
             if not full_key.startswith(head):
                 continue
             found = True
-            parts = full_key[len(head):].split(SEPARATOR)
+            parts = full_key[len(head) :].split(SEPARATOR)
             node = result
             for part in parts[:-1]:
                 node = node.setdefault(part, {})

@@ -3,16 +3,18 @@
 Files are TOML (`configs/`). Every bad key or value raises `ConfigError` with one line naming the
 key and what is allowed; the command line turns it into exit code 2.
 """
+
 from __future__ import annotations
 
 import copy
 import dataclasses
 import math
-import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
@@ -78,7 +80,8 @@ class StrategyConfig:
 @dataclass
 class BackendConfig:
     shards: int = 1
-    """Contiguous population shards, one batch each; obs statistics merge in shard order, so results depend on shards, not on where they run."""
+    """Contiguous population shards, one batch each; obs statistics merge in shard order, so results depend on
+    shards, not on where they run."""
 
 
 @dataclass
@@ -220,8 +223,13 @@ def condition_file(name: str) -> Path:
     return CONFIG_DIR / "conditions" / f"{name}.toml"
 
 
-def resolve(task: str | None = None, condition: str | None = None, config_file: str | None = None,
-            options: dict | None = None, assignments: tuple[str, ...] = ()) -> EvolveConfig:
+def resolve(
+    task: str | None = None,
+    condition: str | None = None,
+    config_file: str | None = None,
+    options: dict | None = None,
+    assignments: tuple[str, ...] = (),
+) -> EvolveConfig:
     """Build the run's config from its layers, lowest first; see the module docstring."""
     config = EvolveConfig()
     layers: list[dict] = []
@@ -273,14 +281,18 @@ def validate(config: EvolveConfig) -> EvolveConfig:
     _check_min("policy.hebb_hz", policy.hebb_hz, 0.0)
     if not (policy.clip > 0 and math.isfinite(policy.clip)):
         raise ConfigError(f"policy.clip must be a positive number; got {policy.clip!r}")
-    if not (isinstance(policy.init_weight_range, (int, float)) and policy.init_weight_range > 0
-            and math.isfinite(policy.init_weight_range)):
+    if not (
+        isinstance(policy.init_weight_range, (int, float))
+        and policy.init_weight_range > 0
+        and math.isfinite(policy.init_weight_range)
+    ):
         raise ConfigError(f"policy.init_weight_range must be a positive number; got {policy.init_weight_range!r}")
     _check_min("strategy.population", config.strategy.population, 2)
     _check_min("backend.shards", config.backend.shards, 1)
     if config.backend.shards > config.strategy.population:
-        raise ConfigError(f"backend.shards must be <= strategy.population ({config.strategy.population}); "
-                          f"got {config.backend.shards}")
+        raise ConfigError(
+            f"backend.shards must be <= strategy.population ({config.strategy.population}); got {config.backend.shards}"
+        )
     _check_min("generations", config.generations, 1)
     _check_min("repeats", config.repeats, 1)
     _check_min("seed", config.seed, 0)

@@ -23,11 +23,13 @@ Experiments on top of the plain rollout:
 Weights are stored flattened, layer after layer, each layer's (out, in) matrix row-major, as
 float32: 10 s x 50 Hz x 368 weights is 74 kB per rollout, 50 s of Go1 (2500 x 720) 7 MB.
 """
+
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -104,7 +106,7 @@ class Trajectory:
         """(N,) summed rewards."""
         return self.rewards.sum(axis=1)
 
-    def take(self, rows) -> "Trajectory":
+    def take(self, rows) -> Trajectory:
         """The rollouts `rows` only (a new Trajectory sharing nothing mutable with this one)."""
         rows = np.asarray(rows, int)
 
@@ -112,11 +114,19 @@ class Trajectory:
             return None if a is None else np.array(np.asarray(a)[rows])
 
         return dataclasses.replace(
-            self, seeds=pick(self.seeds), rewards=pick(self.rewards), terminated=pick(self.terminated),
-            alive=pick(self.alive), actions=pick(self.actions), weights=pick(self.weights), qpos=pick(self.qpos),
+            self,
+            seeds=pick(self.seeds),
+            rewards=pick(self.rewards),
+            terminated=pick(self.terminated),
+            alive=pick(self.alive),
+            actions=pick(self.actions),
+            weights=pick(self.weights),
+            qpos=pick(self.qpos),
             info={k: pick(v) for k, v in self.info.items()},
             final_info={k: pick(v) for k, v in self.final_info.items()},
-            nonfinite=pick(self.nonfinite), weight_seeds=pick(self.weight_seeds))
+            nonfinite=pick(self.nonfinite),
+            weight_seeds=pick(self.weight_seeds),
+        )
 
     def rollout_weights(self, i: int) -> np.ndarray:
         """(L + 1, num_weights) weights of rollout i while it was alive (L = its length)."""
@@ -146,7 +156,8 @@ def seconds_to_steps(seconds: float, dt: float) -> int:
 
 
 def _initial_weights(layer_shapes, weight_seeds: np.ndarray, initial_weights):
-    """None: the policy's own W0 range (its config's init_weight_range); a float r: U(-r, r) from each rollout's seed; a list: as given."""
+    """None: the policy's own W0 range (its config's init_weight_range); a float r: U(-r, r) from each
+    rollout's seed; a list: as given."""
     if initial_weights is None:
         return None
     if np.isscalar(initial_weights):
@@ -155,7 +166,7 @@ def _initial_weights(layer_shapes, weight_seeds: np.ndarray, initial_weights):
         r = float(initial_weights)
         if not (np.isfinite(r) and r > 0):
             raise ValueError(f"initial_weights range must be a positive number; got {initial_weights!r}")
-        return draw(layer_shapes, len(weight_seeds), np.asarray(weight_seeds), r)   # the kernels' own streams
+        return draw(layer_shapes, len(weight_seeds), np.asarray(weight_seeds), r)  # the kernels' own streams
     return list(initial_weights)
 
 
@@ -183,12 +194,28 @@ def _torso_body(model) -> int:
 # deployment
 
 
-def deploy(task_id: str, task_kwargs: dict | None, policy, genomes, obs_norm, steps: int, seeds,
-           action_clip: float = 1.0, record: Sequence[str] = ("weights", "actions", "rewards", "velocity"),
-           freeze_at: int | None = None, switch: Sequence[tuple[int, Any]] | None = None, *,
-           freeze_mask=None, push: tuple[int, float] | None = None, obs_clip: float | None = None,
-           weight_seeds=None, initial_weights=None, episode: str = "stop", update_every: int | None = None,
-           threads: int | None = None) -> Trajectory:
+def deploy(
+    task_id: str,
+    task_kwargs: dict | None,
+    policy,
+    genomes,
+    obs_norm,
+    steps: int,
+    seeds,
+    action_clip: float = 1.0,
+    record: Sequence[str] = ("weights", "actions", "rewards", "velocity"),
+    freeze_at: int | None = None,
+    switch: Sequence[tuple[int, Any]] | None = None,
+    *,
+    freeze_mask=None,
+    push: tuple[int, float] | None = None,
+    obs_clip: float | None = None,
+    weight_seeds=None,
+    initial_weights=None,
+    episode: str = "stop",
+    update_every: int | None = None,
+    threads: int | None = None,
+) -> Trajectory:
     """Run N rollouts of `steps` steps and record them; see the module docstring.
 
     policy: a kernels policy with population N (used as is), or an `engine.config.PolicyConfig`
@@ -236,8 +263,26 @@ def deploy(task_id: str, task_kwargs: dict | None, policy, genomes, obs_norm, st
             raise ValueError(f"policy has population {policy.population}, deployment has {n} rollouts")
         elif update_every is not None:
             policy.update_every = update_every
-        return _run(pool, policy, genomes, obs_norm, steps, seeds, weight_seeds, float(action_clip), record,
-                    freeze_at, freeze_mask, switch, push, obs_clip, initial_weights, episode, task_id, task_kwargs)
+        return _run(
+            pool,
+            policy,
+            genomes,
+            obs_norm,
+            steps,
+            seeds,
+            weight_seeds,
+            float(action_clip),
+            record,
+            freeze_at,
+            freeze_mask,
+            switch,
+            push,
+            obs_clip,
+            initial_weights,
+            episode,
+            task_id,
+            task_kwargs,
+        )
     finally:
         pool.close()
 
@@ -266,8 +311,26 @@ def _cached_policy(policy_config, obs_dim: int, act_dim: int, population: int, t
     return net
 
 
-def _run(pool, policy, genomes, obs_norm, steps, seeds, weight_seeds, action_clip, record, freeze_at,
-         freeze_mask, switch, push, obs_clip, initial_weights, episode, task_id, task_kwargs) -> Trajectory:
+def _run(
+    pool,
+    policy,
+    genomes,
+    obs_norm,
+    steps,
+    seeds,
+    weight_seeds,
+    action_clip,
+    record,
+    freeze_at,
+    freeze_mask,
+    switch,
+    push,
+    obs_clip,
+    initial_weights,
+    episode,
+    task_id,
+    task_kwargs,
+) -> Trajectory:
     n, T = len(seeds), steps
     genome_size = getattr(policy, "genome_size", None)
     plastic = hasattr(policy, "weights") and hasattr(policy, "set_plastic")
@@ -348,8 +411,13 @@ def _run(pool, policy, genomes, obs_norm, steps, seeds, weight_seeds, action_cli
         if "velocity" in record or "info" in record:
             info = pool.info()
             if info_keys is None:
-                info_keys = [k for k, v in info.items() if np.ndim(v) == 1 and np.asarray(v).dtype.kind in "biuf"
-                             and ("info" in record or k in VELOCITY_KEYS)]
+                info_keys = [
+                    k
+                    for k, v in info.items()
+                    if np.ndim(v) == 1
+                    and np.asarray(v).dtype.kind in "biuf"
+                    and ("info" in record or k in VELOCITY_KEYS)
+                ]
                 for k in info_keys:
                     kind = np.asarray(info[k]).dtype.kind
                     info_rec[k] = np.zeros((n, T), bool) if kind == "b" else np.full((n, T), np.nan)
@@ -367,13 +435,26 @@ def _run(pool, policy, genomes, obs_norm, steps, seeds, weight_seeds, action_cli
     final = pool.info()
     final_info = {k: np.array(v) for k, v in final.items()}
     return Trajectory(
-        task_id=task_id, task_kwargs=task_kwargs, dt=float(pool.dt), seeds=seeds, rewards=rewards,
-        terminated=terminated, alive=alive_steps, actions=actions_rec, weights=weights_rec,
-        layer_shapes=layer_shapes, info=info_rec, final_info=final_info, qpos=qpos_rec,
+        task_id=task_id,
+        task_kwargs=task_kwargs,
+        dt=float(pool.dt),
+        seeds=seeds,
+        rewards=rewards,
+        terminated=terminated,
+        alive=alive_steps,
+        actions=actions_rec,
+        weights=weights_rec,
+        layer_shapes=layer_shapes,
+        info=info_rec,
+        final_info=final_info,
+        qpos=qpos_rec,
         nonfinite=policy.nonfinite() if hasattr(policy, "nonfinite") else np.zeros(n, bool),
-        weight_seeds=weight_seeds, update_every=getattr(policy, "update_every", None),
+        weight_seeds=weight_seeds,
+        update_every=getattr(policy, "update_every", None),
         freeze_at=None if freeze_at is None else int(freeze_at),
-        switch_steps=tuple(s for s, _ in switch), push_step=None if push is None else int(push[0]))
+        switch_steps=tuple(s for s, _ in switch),
+        push_step=None if push is None else int(push[0]),
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -398,9 +479,18 @@ def select_genomes(run, which="best") -> np.ndarray:
     return population[k][None]
 
 
-def deploy_run(run, genomes=None, steps: int | None = None, seeds=None, *, seconds: float | None = None,
-               task_id: str | None = None, task_kwargs: dict | None = None, extra_task_kwargs: dict | None = None,
-               **kwargs) -> Trajectory:
+def deploy_run(
+    run,
+    genomes=None,
+    steps: int | None = None,
+    seeds=None,
+    *,
+    seconds: float | None = None,
+    task_id: str | None = None,
+    task_kwargs: dict | None = None,
+    extra_task_kwargs: dict | None = None,
+    **kwargs,
+) -> Trajectory:
     """`deploy` with everything taken from a loaded run (`engine.runs.load_run`).
 
     genomes: (N, d) or (d,) (default: the best genome, one rollout); steps (or seconds; default
@@ -434,6 +524,7 @@ def deploy_run(run, genomes=None, steps: int | None = None, seeds=None, *, secon
         from engine.config import update_every as resolve_update_every
 
         # tau from the run's own task (its dt): a HalfCheetah rule keeps its tau in PendulumCheetah
-        kwargs["update_every"] = resolve_update_every(config.policy, task_dt(config.task.id, dict(config.task.kwargs))
-                                                      if task_id != config.task.id else dt)
+        kwargs["update_every"] = resolve_update_every(
+            config.policy, task_dt(config.task.id, dict(config.task.kwargs)) if task_id != config.task.id else dt
+        )
     return deploy(task_id, task_kwargs, config.policy, genomes, obs_norm, steps, seeds, **kwargs)

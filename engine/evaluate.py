@@ -19,6 +19,7 @@ each simulation and individual alone), so returns and fitness are bit-identical 
 count and in any shard. The observation statistics are accumulated per simulation and reduced once
 at the end (`_ObsAccumulator`), also independently of the thread count.
 """
+
 from __future__ import annotations
 
 import os
@@ -68,7 +69,7 @@ def _seed_sequence_first_words(columns: list[np.ndarray]) -> np.ndarray:
         value = (value * np.uint64(hash_const[0])) & mask
         return value ^ (value >> shift)
 
-    def mix(x, y):   # MIX_MULT_L * x - MIX_MULT_R * y (mod 2^32), without unsigned underflow
+    def mix(x, y):  # MIX_MULT_L * x - MIX_MULT_R * y (mod 2^32), without unsigned underflow
         result = (np.uint64(_MIX_MULT_L) * x + np.uint64((1 << 32) - _MIX_MULT_R) * y) & mask
         return result ^ (result >> shift)
 
@@ -86,8 +87,9 @@ def _seed_sequence_first_words(columns: list[np.ndarray]) -> np.ndarray:
     return (value ^ (value >> shift)).astype(np.uint32)
 
 
-def rollout_seeds(run_seed: int, generation: int | None, individuals: np.ndarray, repeats: int,
-                  stream: int) -> np.ndarray:
+def rollout_seeds(
+    run_seed: int, generation: int | None, individuals: np.ndarray, repeats: int, stream: int
+) -> np.ndarray:
     """One uint32 seed per (individual, repeat), individual-major; generation None: fixed per slot.
 
     Equal to ``SeedSequence([run_seed, stream, (generation + 1,) individual, repeat])
@@ -97,10 +99,22 @@ def rollout_seeds(run_seed: int, generation: int | None, individuals: np.ndarray
     individuals = np.asarray(individuals)
     if individuals.size == 0:
         return np.zeros(0, np.uint32)
-    if (individuals.ndim != 1 or not np.issubdtype(individuals.dtype, np.integer) or individuals.min() < 0
-            or int(individuals.max()) > _MASK32 or min(head) < 0 or repeats > _MASK32):
-        return np.array([np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0]
-                         for i in individuals for r in range(repeats)], dtype=np.uint32)
+    if (
+        individuals.ndim != 1
+        or not np.issubdtype(individuals.dtype, np.integer)
+        or individuals.min() < 0
+        or int(individuals.max()) > _MASK32
+        or min(head) < 0
+        or repeats > _MASK32
+    ):
+        return np.array(
+            [
+                np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0]
+                for i in individuals
+                for r in range(repeats)
+            ],
+            dtype=np.uint32,
+        )
     n = len(individuals) * repeats
     columns = [np.full(n, word, np.uint64) for value in head for word in _uint32_words(int(value))]
     columns.append(np.repeat(individuals.astype(np.uint64), repeats))
@@ -167,7 +181,7 @@ class _ObsAccumulator:
         self.counts[ids] += 1
 
     @staticmethod
-    def finish(parts: list["_ObsAccumulator"], dim: int) -> tuple[int, np.ndarray, np.ndarray]:
+    def finish(parts: list[_ObsAccumulator], dim: int) -> tuple[int, np.ndarray, np.ndarray]:
         counts = np.concatenate([p.counts for p in parts])
         total = int(counts.sum())
         if total == 0:
@@ -215,6 +229,7 @@ def lane_bounds(num_sims: int, threads: int) -> list[tuple[int, int]]:
 @dataclass
 class _Frozen:
     """What every lane reads during one evaluate call (the normalizer is frozen meanwhile)."""
+
     steps: int
     clip: float
     episode_mode: str
@@ -233,8 +248,9 @@ class _Lane:
         self.pool = envs.make_pool(config.task.id, n, threads=1, **config.task.kwargs)
         self.obs_dim, self.act_dim = self.pool.obs_dim, self.pool.act_dim
         self.update_every = cfg.update_every(config.policy, self.pool.dt) if update_every is None else update_every
-        self.policy = build_policy(config.policy, self.obs_dim, self.act_dim, n, threads=1,
-                                   update_every=self.update_every)
+        self.policy = build_policy(
+            config.policy, self.obs_dim, self.act_dim, n, threads=1, update_every=self.update_every
+        )
         dtype = self.policy.np_dtype
         self.obs = np.zeros((n, self.obs_dim))
         self.policy_obs = np.zeros((n, self.obs_dim), dtype)
@@ -307,7 +323,7 @@ class _Lane:
                     continue
                 ended = live[terminated]
             if reset_mode:
-                obs[ended] = pool.reset(None, ids=ended)   # each env's generator continues
+                obs[ended] = pool.reset(None, ids=ended)  # each env's generator continues
             else:
                 alive[ended] = False
                 live = np.flatnonzero(alive)
@@ -329,7 +345,7 @@ class Evaluator:
         self.num_individuals = num_individuals
         self.num_sims = num_individuals * self.repeats
         threads = resolve_threads(threads if threads is not None else config.threads)
-        if not kernels.is_initialized():   # Taichi starts once per process; later evaluators share it
+        if not kernels.is_initialized():  # Taichi starts once per process; later evaluators share it
             kernels.init(threads=threads)
         bounds = lane_bounds(self.num_sims, threads)
         self.threads = len(bounds)
@@ -344,8 +360,9 @@ class Evaluator:
         self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
         self.update_every = first.update_every
         self.genome_size = first.policy.genome_size
-        self._executor = (ThreadPoolExecutor(len(self.lanes) - 1, thread_name_prefix="han-lane")
-                          if len(self.lanes) > 1 else None)
+        self._executor = (
+            ThreadPoolExecutor(len(self.lanes) - 1, thread_name_prefix="han-lane") if len(self.lanes) > 1 else None
+        )
 
     def close(self) -> None:
         executor = getattr(self, "_executor", None)
@@ -356,22 +373,30 @@ class Evaluator:
             lane.close()
         self.lanes = []
 
-    def evaluate(self, genomes: np.ndarray, generation: int, obs_norm: RunningNorm,
-                 individuals: np.ndarray | None = None) -> EvalResult:
+    def evaluate(
+        self, genomes: np.ndarray, generation: int, obs_norm: RunningNorm, individuals: np.ndarray | None = None
+    ) -> EvalResult:
         """Roll out `genomes` (n, d), n = num_individuals; `individuals` are their population indices."""
         config, repeats = self.config, self.repeats
         genomes = np.asarray(genomes, np.float64)
         if genomes.shape != (self.num_individuals, self.genome_size):
-            raise ValueError(f"genomes must have shape ({self.num_individuals}, {self.genome_size}); "
-                             f"got {genomes.shape}")
+            raise ValueError(
+                f"genomes must have shape ({self.num_individuals}, {self.genome_size}); got {genomes.shape}"
+            )
         if individuals is None:
             individuals = np.arange(self.num_individuals)
         weight_generation = generation if config.init_weights == "per-rollout" else None
         env_seeds = rollout_seeds(config.seed, generation, individuals, repeats, _ENV_STREAM)
         weight_seeds = rollout_seeds(config.seed, weight_generation, individuals, repeats, _WEIGHT_STREAM)
-        frozen = _Frozen(steps=config.task.steps, clip=config.task.action_clip, episode_mode=config.task.episode,
-                         normalize=config.obs_norm, norm_mean=obs_norm.mean, norm_std=obs_norm.std,
-                         obs_clip=config.obs_clip or None)
+        frozen = _Frozen(
+            steps=config.task.steps,
+            clip=config.task.action_clip,
+            episode_mode=config.task.episode,
+            normalize=config.obs_norm,
+            norm_mean=obs_norm.mean,
+            norm_std=obs_norm.std,
+            obs_clip=config.obs_clip or None,
+        )
 
         def lane_args(lane: _Lane):
             sims = slice(lane.start, lane.stop)
@@ -382,7 +407,7 @@ class Evaluator:
         try:
             self.lanes[0].run(*lane_args(self.lanes[0]))
         finally:
-            for future in futures:   # every lane finishes before its buffers are read or reused
+            for future in futures:  # every lane finishes before its buffers are read or reused
                 future.exception()
         for future in futures:
             future.result()
@@ -393,5 +418,10 @@ class Evaluator:
         nonfinite = nonfinite_sims.reshape(self.num_individuals, repeats).any(axis=1)
         fitness = np.where(nonfinite, -np.inf, returns.mean(axis=1))
         obs_delta = _ObsAccumulator.finish([lane.seen for lane in self.lanes], self.obs_dim)
-        return EvalResult(returns=returns, fitness=fitness, nonfinite=nonfinite, obs_delta=obs_delta,
-                          env_steps=sum(lane.env_steps for lane in self.lanes))
+        return EvalResult(
+            returns=returns,
+            fitness=fitness,
+            nonfinite=nonfinite,
+            obs_delta=obs_delta,
+            env_steps=sum(lane.env_steps for lane in self.lanes),
+        )

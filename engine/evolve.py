@@ -1,12 +1,13 @@
 """The evolution loop: ask, evaluate, tell, merge observation statistics, log, checkpoint."""
+
 from __future__ import annotations
 
 import dataclasses
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -35,8 +36,11 @@ def _finite_stats(fitness: np.ndarray) -> dict:
     finite = fitness[np.isfinite(fitness)]
     if len(finite) == 0:
         return {"best_fitness": None, "mean_fitness": None, "median_fitness": None}
-    return {"best_fitness": float(finite.max()), "mean_fitness": float(finite.mean()),
-            "median_fitness": float(np.median(finite))}
+    return {
+        "best_fitness": float(finite.max()),
+        "mean_fitness": float(finite.mean()),
+        "median_fitness": float(np.median(finite)),
+    }
 
 
 def prepare_run_dir(out: Path, config: cfg.EvolveConfig, resume: bool) -> cfg.EvolveConfig:
@@ -57,9 +61,14 @@ def prepare_run_dir(out: Path, config: cfg.EvolveConfig, resume: bool) -> cfg.Ev
     return config
 
 
-def evolve(config: cfg.EvolveConfig, out: Path, resume: bool = False,
-           on_generation: Callable[[Progress], None] | None = None,
-           stop_after: int | None = None, backend: Backend | None = None) -> dict:
+def evolve(
+    config: cfg.EvolveConfig,
+    out: Path,
+    resume: bool = False,
+    on_generation: Callable[[Progress], None] | None = None,
+    stop_after: int | None = None,
+    backend: Backend | None = None,
+) -> dict:
     """Run (or resume) an evolution into `out`; returns the summary. `stop_after` ends the call
     after that many generations of this call (for tests and benchmarks). `backend` (default: a
     `LocalBackend`) evaluates the generations; it is started with the run's config and closed."""
@@ -78,9 +87,14 @@ def evolve(config: cfg.EvolveConfig, out: Path, resume: bool = False,
 def _make_strategy(config: cfg.EvolveConfig, genome_size: int) -> strategies.Strategy:
     rng = np.random.default_rng([config.seed, 0x5EED])
     mean = initial_mean(genome_size, config.strategy.init_range, rng)
-    return strategies.make(config.strategy.name, num_dims=genome_size,
-                           population_size=config.strategy.population, seed=config.seed,
-                           init_mean=mean, **config.strategy.params)
+    return strategies.make(
+        config.strategy.name,
+        num_dims=genome_size,
+        population_size=config.strategy.population,
+        seed=config.seed,
+        init_mean=mean,
+        **config.strategy.params,
+    )
 
 
 def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
@@ -115,43 +129,79 @@ def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
             champion = int(np.argmax(np.where(finite, result.fitness, -np.inf)))
             if result.fitness[champion] > best_fitness:
                 best_fitness, best_genome = float(result.fitness[champion]), solutions[champion].copy()
-                save_checkpoint(out / runs.BEST, {"genome": best_genome, **runs.obs_norm_arrays(obs_norm)},
-                                {"fitness": best_fitness, "generation": generation + 1})
+                save_checkpoint(
+                    out / runs.BEST,
+                    {"genome": best_genome, **runs.obs_norm_arrays(obs_norm)},
+                    {"fitness": best_fitness, "generation": generation + 1},
+                )
         wall = time.perf_counter() - started
         env_steps_total += result.env_steps
         wall_total += wall
         remaining = config.generations - generation - 1
-        row = {"generation": generation + 1, **_finite_stats(result.fitness),
-               "best_so_far": best_fitness if np.isfinite(best_fitness) else None,
-               "sigma_mean": float(strategy.sigma_mean), "diverged": int((~finite).sum()),
-               "env_steps": int(result.env_steps), "wall_s": round(wall, 3),
-               "env_steps_per_s": round(result.env_steps / max(wall, 1e-9), 1),
-               "eta_s": round(wall_total / (generation + 1) * remaining, 1)}
+        row = {
+            "generation": generation + 1,
+            **_finite_stats(result.fitness),
+            "best_so_far": best_fitness if np.isfinite(best_fitness) else None,
+            "sigma_mean": float(strategy.sigma_mean),
+            "diverged": int((~finite).sum()),
+            "env_steps": int(result.env_steps),
+            "wall_s": round(wall, 3),
+            "env_steps_per_s": round(result.env_steps / max(wall, 1e-9), 1),
+            "eta_s": round(wall_total / (generation + 1) * remaining, 1),
+        }
         log.append(row)
         runs.write_log(out, log)
-        _save_latest(out, strategy, obs_norm, solutions, result.fitness, generation + 1,
-                     best_fitness, best_genome, env_steps_total, wall_total)
+        _save_latest(
+            out,
+            strategy,
+            obs_norm,
+            solutions,
+            result.fitness,
+            generation + 1,
+            best_fitness,
+            best_genome,
+            env_steps_total,
+            wall_total,
+        )
         done_this_call += 1
         if on_generation is not None:
             on_generation(Progress(generation + 1, config.generations, row))
 
-    summary = {"generations": len(log), "best_fitness": best_fitness if np.isfinite(best_fitness) else None,
-               "env_steps": env_steps_total, "wall_s": round(wall_total, 2),
-               "finished": len(log) >= config.generations, "task": config.task.id,
-               "condition": config.condition, "genome_size": evaluator.genome_size}
+    summary = {
+        "generations": len(log),
+        "best_fitness": best_fitness if np.isfinite(best_fitness) else None,
+        "env_steps": env_steps_total,
+        "wall_s": round(wall_total, 2),
+        "finished": len(log) >= config.generations,
+        "task": config.task.id,
+        "condition": config.condition,
+        "genome_size": evaluator.genome_size,
+    }
     runs.write_json(out / "summary.json", summary)
     return summary
 
 
-def _save_latest(out, strategy, obs_norm, solutions, fitness, generation, best_fitness, best_genome,
-                 env_steps_total, wall_total) -> None:
+def _save_latest(
+    out, strategy, obs_norm, solutions, fitness, generation, best_fitness, best_genome, env_steps_total, wall_total
+) -> None:
     arrays, scalars = flatten_state("strategy", strategy.state_dict())
     arrays.update(runs.obs_norm_arrays(obs_norm))
-    arrays.update(population=solutions, fitness=fitness,
-                  best_genome=best_genome if best_genome is not None else np.zeros(solutions.shape[1]))
-    save_checkpoint(out / runs.LATEST, arrays,
-                    {"generation": generation, "best_fitness": best_fitness, "scalars": scalars,
-                     "env_steps_total": env_steps_total, "wall_total": wall_total})
+    arrays.update(
+        population=solutions,
+        fitness=fitness,
+        best_genome=best_genome if best_genome is not None else np.zeros(solutions.shape[1]),
+    )
+    save_checkpoint(
+        out / runs.LATEST,
+        arrays,
+        {
+            "generation": generation,
+            "best_fitness": best_fitness,
+            "scalars": scalars,
+            "env_steps_total": env_steps_total,
+            "wall_total": wall_total,
+        },
+    )
 
 
 def comparable_log(rows: list[dict]) -> list[dict]:

@@ -1,10 +1,11 @@
 """The paper's grid: moving-average window M x Hebbian frequency f_hebb x seeds, one run per cell.
 
-    GRID/M{window}_hz{hebb_hz}_seed{seed}/   a run folder each (resumable cell by cell)
-    GRID/grid.json                           the cells: window, hebb_hz, seed, run_dir, final fitness
-    GRID/grid.csv, GRID/grid.md              final best fitness, mean over seeds per (M, f_hebb)
-    GRID/heatmap.png                         that table as a heatmap
+GRID/M{window}_hz{hebb_hz}_seed{seed}/   a run folder each (resumable cell by cell)
+GRID/grid.json                           the cells: window, hebb_hz, seed, run_dir, final fitness
+GRID/grid.csv, GRID/grid.md              final best fitness, mean over seeds per (M, f_hebb)
+GRID/heatmap.png                         that table as a heatmap
 """
+
 from __future__ import annotations
 
 import csv
@@ -43,19 +44,29 @@ def run_grid(base: cfg.EvolveConfig, out: Path, windows, hebb_hz, seeds, progres
         for hz in hebb_hz:
             for seed in seeds:
                 policy = dataclasses.replace(base.policy, kind="hebbian", window=window, hebb_hz=hz)
-                config = cfg.validate(dataclasses.replace(base, policy=policy, seed=seed,
-                                                          condition=base.condition))
+                config = cfg.validate(dataclasses.replace(base, policy=policy, seed=seed, condition=base.condition))
                 run_dir = out / cell_name(window, hz, seed)
                 summary_path = run_dir / "summary.json"
                 resume = (run_dir / "config.json").exists()
-                if resume and summary_path.exists() and runs.read_log(run_dir) and \
-                        len(runs.read_log(run_dir)) >= config.generations:
+                if (
+                    resume
+                    and summary_path.exists()
+                    and runs.read_log(run_dir)
+                    and len(runs.read_log(run_dir)) >= config.generations
+                ):
                     summary = __import__("json").loads(summary_path.read_text())
                 else:
                     printer = progress(f"[{cell_name(window, hz, seed)}] ") if progress else None
                     summary = evolve(config, run_dir, resume=resume, on_generation=printer)
-                cells.append({"window": window, "hebb_hz": hz, "seed": seed, "run_dir": run_dir.name,
-                              "best_fitness": summary["best_fitness"]})
+                cells.append(
+                    {
+                        "window": window,
+                        "hebb_hz": hz,
+                        "seed": seed,
+                        "run_dir": run_dir.name,
+                        "best_fitness": summary["best_fitness"],
+                    }
+                )
                 runs.write_json(out / "grid.json", {"cells": cells})
     write_tables(out, cells, windows, hebb_hz)
     return cells
@@ -65,8 +76,11 @@ def fitness_table(cells, windows, hebb_hz) -> np.ndarray:
     table = np.full((len(windows), len(hebb_hz)), np.nan)
     for i, window in enumerate(windows):
         for j, hz in enumerate(hebb_hz):
-            values = [c["best_fitness"] for c in cells if c["window"] == window and c["hebb_hz"] == hz
-                      and c["best_fitness"] is not None]
+            values = [
+                c["best_fitness"]
+                for c in cells
+                if c["window"] == window and c["hebb_hz"] == hz and c["best_fitness"] is not None
+            ]
             if values:
                 table[i, j] = float(np.mean(values))
     return table
@@ -80,13 +94,13 @@ def write_tables(out: Path, cells, windows, hebb_hz) -> None:
     for window, row in zip(windows, table):
         writer.writerow([window] + ["" if np.isnan(v) else f"{v:.2f}" for v in row])
     atomic_write_text(out / "grid.csv", buffer.getvalue())
-    lines = ["| M \\ f_hebb | " + " | ".join(f"{hz:g} Hz" for hz in hebb_hz) + " |",
-             "|---|" + "---|" * len(hebb_hz)]
+    lines = ["| M \\ f_hebb | " + " | ".join(f"{hz:g} Hz" for hz in hebb_hz) + " |", "|---|" + "---|" * len(hebb_hz)]
     for window, row in zip(windows, table):
         lines.append(f"| {window} | " + " | ".join("-" if np.isnan(v) else f"{v:.1f}" for v in row) + " |")
     atomic_write_text(out / "grid.md", "Final best fitness (mean over seeds)\n\n" + "\n".join(lines) + "\n")
 
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -18,9 +18,11 @@ by sqrt(1e-8) would turn its first real signal into values of 1e4 that saturate 
 default floor 1e-2 (std >= 0.1) is the OpenAI evolution-strategies reference's choice.
 With no data (count 0) mean is 0 and var 1, so normalize only applies ``clip``.
 """
+
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -115,7 +117,7 @@ class RunningNorm:
         self.m2 = self.m2 + m2 + delta**2 * (self.count * count / total)
         self.count = total
 
-    def merge_from(self, other: "RunningNorm") -> None:
+    def merge_from(self, other: RunningNorm) -> None:
         """Fold in another normalizer's statistics."""
         if other.dim != self.dim:
             raise ValueError(f"cannot merge dim {other.dim} into dim {self.dim}")
@@ -145,7 +147,7 @@ class RunningNorm:
             np.clip(out, -clip, clip, out=out)
         return out
 
-    def copy(self) -> "RunningNorm":
+    def copy(self) -> RunningNorm:
         """Independent copy, e.g. the frozen snapshot used during a generation's rollouts."""
         clone = RunningNorm(self.dim, self.var_floor, self.eps)
         clone.count, clone._mean, clone.m2 = self.count, self._mean.copy(), self.m2.copy()

@@ -1,4 +1,5 @@
 """From a PolicyConfig to a population-batched kernels policy, and the genomes' initial mean."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,20 +32,34 @@ def resolved_hidden(policy: PolicyConfig, obs_dim: int, act_dim: int) -> int:
     return min(range(1, 4 * target), key=lambda h: (abs(count(h) - target), h))
 
 
-def build_policy(policy: PolicyConfig, obs_dim: int, act_dim: int, population: int,
-                 threads: int | None = None, dtype: str | None = None, update_every: int | None = None):
+def build_policy(
+    policy: PolicyConfig,
+    obs_dim: int,
+    act_dim: int,
+    population: int,
+    threads: int | None = None,
+    dtype: str | None = None,
+    update_every: int | None = None,
+):
     """A kernels policy for `population` individuals (HebbianMLP, StaticMLP or GRUPolicy)."""
     hidden = resolved_hidden(policy, obs_dim, act_dim)
     dtype = dtype or policy.dtype
     if policy.kind == "hebbian":
         return kernels.HebbianMLP(
-            sizes=(obs_dim, hidden, act_dim), population=population, window=policy.window,
-            update_every=update_every or policy.update_every, normalization=policy.normalization,
-            clip=policy.clip, rule=policy.rule, eta=policy.eta, dtype=dtype, threads=threads,
-            init_range=policy.init_weight_range)
+            sizes=(obs_dim, hidden, act_dim),
+            population=population,
+            window=policy.window,
+            update_every=update_every or policy.update_every,
+            normalization=policy.normalization,
+            clip=policy.clip,
+            rule=policy.rule,
+            eta=policy.eta,
+            dtype=dtype,
+            threads=threads,
+            init_range=policy.init_weight_range,
+        )
     if policy.kind == "static":
-        return kernels.StaticMLP((obs_dim, hidden, act_dim), population, bias=policy.bias,
-                                 dtype=dtype, threads=threads)
+        return kernels.StaticMLP((obs_dim, hidden, act_dim), population, bias=policy.bias, dtype=dtype, threads=threads)
     return kernels.GRUPolicy(obs_dim, hidden, act_dim, population, dtype=dtype, threads=threads)
 
 

@@ -8,6 +8,7 @@
 
 All files are written atomically (temp file, fsync, rename).
 """
+
 from __future__ import annotations
 
 import json
@@ -47,20 +48,21 @@ def write_log(run_dir: Path, rows: list[dict]) -> None:
 
 def obs_norm_from(arrays: dict, dim: int) -> RunningNorm:
     norm = RunningNorm(dim)
-    norm.load_state_dict({"count": int(arrays["obs_norm/count"]), "mean": arrays["obs_norm/mean"],
-                          "m2": arrays["obs_norm/m2"]})
+    norm.load_state_dict(
+        {"count": int(arrays["obs_norm/count"]), "mean": arrays["obs_norm/mean"], "m2": arrays["obs_norm/m2"]}
+    )
     return norm
 
 
 def obs_norm_arrays(norm: RunningNorm) -> dict[str, np.ndarray]:
     state = norm.state_dict()
-    return {"obs_norm/count": np.array(state["count"]), "obs_norm/mean": state["mean"],
-            "obs_norm/m2": state["m2"]}
+    return {"obs_norm/count": np.array(state["count"]), "obs_norm/mean": state["mean"], "obs_norm/m2": state["m2"]}
 
 
 @dataclass
 class Run:
     """A finished or running run, as deployments and analyses need it."""
+
     path: Path
     config: cfg.EvolveConfig
     best_genome: np.ndarray
@@ -83,7 +85,13 @@ def load_run(run_dir) -> Run:
         raise FileNotFoundError(f"{run_dir} has no checkpoint yet ({LATEST}.npz)")
     arrays, meta = load_checkpoint(run_dir / LATEST)
     best_arrays, best_meta = load_checkpoint(run_dir / BEST)
-    return Run(path=run_dir, config=config, best_genome=best_arrays["genome"],
-               best_fitness=float(best_meta["fitness"]), population=arrays["population"],
-               fitness=arrays["fitness"], obs_norm=obs_norm_from(arrays, arrays["obs_norm/mean"].shape[0]),
-               generation=int(meta["generation"]))
+    return Run(
+        path=run_dir,
+        config=config,
+        best_genome=best_arrays["genome"],
+        best_fitness=float(best_meta["fitness"]),
+        population=arrays["population"],
+        fitness=arrays["fitness"],
+        obs_norm=obs_norm_from(arrays, arrays["obs_norm/mean"].shape[0]),
+        generation=int(meta["generation"]),
+    )

@@ -40,6 +40,7 @@ config and with the task's condition E config, each run twice, the second with a
 cache; it bounds the time to the first generation's rollouts from above (it also includes the
 1-step rollout, the checkpoint and the exit).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -51,10 +52,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -66,11 +67,13 @@ DEFAULT_STEPS = 100
 DEFAULT_SLOW_STEPS = 20
 DEFAULT_REPEATS = 3
 DEFAULT_SLOW_MAX_POPULATION = 512
-ACTION_BATCHES = 16      # distinct random action batches cycled through by (a), drawn before timing
+ACTION_BATCHES = 16  # distinct random action batches cycled through by (a), drawn before timing
 CONDITION = "E"
 MEMORY_PROBE_STEPS = 20
-RSS_METHOD = ("peak resident set: VmHWM of /proc/self/status for the fresh per-P processes (ru_maxrss would "
-              "count the forked parent's pages), resource.getrusage(RUSAGE_SELF).ru_maxrss for this process")
+RSS_METHOD = (
+    "peak resident set: VmHWM of /proc/self/status for the fresh per-P processes (ru_maxrss would "
+    "count the forked parent's pages), resource.getrusage(RUSAGE_SELF).ru_maxrss for this process"
+)
 
 
 @dataclass
@@ -139,17 +142,31 @@ def engine_config(task: str, population: int, threads: int, steps: int, seed: in
     """The benchmark's run config: the task's file, condition E, one rollout per individual."""
     from engine import config as cfg
 
-    return cfg.resolve(task=task, condition=CONDITION,
-                       options={"repeats": 1, "threads": threads, "seed": seed,
-                                "task": {"steps": steps}, "strategy": {"population": max(2, population)}})
+    return cfg.resolve(
+        task=task,
+        condition=CONDITION,
+        options={
+            "repeats": 1,
+            "threads": threads,
+            "seed": seed,
+            "task": {"steps": steps},
+            "strategy": {"population": max(2, population)},
+        },
+    )
 
 
 def network_settings(config, dt: float) -> dict:
     from engine import config as cfg
 
     policy = config.policy
-    return dict(window=policy.window, update_every=cfg.update_every(policy, dt),
-                normalization=policy.normalization, clip=policy.clip, rule=policy.rule, eta=policy.eta)
+    return dict(
+        window=policy.window,
+        update_every=cfg.update_every(policy, dt),
+        normalization=policy.normalization,
+        clip=policy.clip,
+        rule=policy.rule,
+        eta=policy.eta,
+    )
 
 
 # -- the four ways ---------------------------------------------------------------------------------
@@ -297,6 +314,7 @@ class Engine:
                     return fn(*args, **kwargs)
                 finally:
                     clock[key] += time.thread_time() - start
+
             return timed
 
         for lane, record, clock in zip(lanes, records, clocks):
@@ -305,6 +323,7 @@ class Engine:
             def step(actions, ids=None, _step=pool_step, _record=record):
                 _record.append((np.array(actions, np.float32), None if ids is None else np.array(ids)))
                 return _step(actions, ids)
+
             # instance attributes shadowing the methods, removed below
             lane.pool.step = step
             lane.pool.sims.step = clocked(lane.pool.sims.step, clock, "physics")
@@ -325,8 +344,13 @@ class Engine:
         kernel = sum(c["kernel"] for c in clocks)
         setup = sum(c["setup"] for c in clocks)
         other = sum(c["lane"] for c in clocks) - physics - pool_rest - kernel - setup
-        cpu_split = {"physics": physics * per, "pool_obs_reward": pool_rest * per, "kernel": kernel * per,
-                     "setup": setup * per, "engine_rest": other * per}
+        cpu_split = {
+            "physics": physics * per,
+            "pool_obs_reward": pool_rest * per,
+            "kernel": kernel * per,
+            "setup": setup * per,
+            "engine_rest": other * per,
+        }
         steps = []
         for t in range(max(len(record) for record in records)):
             parts = [(lane, record[t]) for lane, record in zip(lanes, records) if t < len(record)]
@@ -335,8 +359,9 @@ class Engine:
                 continue
             ids = np.concatenate([lane.start + (np.arange(lane.n) if i is None else i) for lane, (_, i) in parts])
             steps.append((np.concatenate([a for _, (a, _) in parts]), ids))
-        seeds = rollout_seeds(self.config.seed, self.GENERATION, np.arange(self.evaluator.num_individuals), 1,
-                              _ENV_STREAM)
+        seeds = rollout_seeds(
+            self.config.seed, self.GENERATION, np.arange(self.evaluator.num_individuals), 1, _ENV_STREAM
+        )
         return seeds, steps, cpu_split
 
     def close(self) -> None:
@@ -351,7 +376,7 @@ class Replay:
     def __init__(self, task: str, population: int, threads: int, seeds: np.ndarray, steps: list, kwargs: dict):
         self.split = _SplitPools(task, population, threads, kwargs)
         self.seeds = seeds
-        self.steps = [[] for _ in self.split.pools]      # per pool: (actions, local ids or None)
+        self.steps = [[] for _ in self.split.pools]  # per pool: (actions, local ids or None)
         for actions, ids in steps:
             for k, (start, stop) in enumerate(self.split.bounds):
                 if ids is None:
@@ -402,13 +427,13 @@ class Reference:
 
         self.config = config = engine_config(task, population, 1, steps, seed)
         with quiet_native_output():
-            self.vec = gymnasium.make_vec(task, num_envs=population, vectorization_mode="sync",
-                                          **config.task.kwargs)
+            self.vec = gymnasium.make_vec(task, num_envs=population, vectorization_mode="sync", **config.task.kwargs)
         obs_dim = self.vec.single_observation_space.shape[0]
         act_dim = self.vec.single_action_space.shape[0]
         self.net = _numpy_network(config, obs_dim, act_dim, dt, population)
-        self.net.set_genomes(np.random.default_rng([seed, population, 0xC]).uniform(
-            -1.0, 1.0, (population, self.net.genome_size)))
+        self.net.set_genomes(
+            np.random.default_rng([seed, population, 0xC]).uniform(-1.0, 1.0, (population, self.net.genome_size))
+        )
         self.steps, self.population, self.seed, self.obs_norm = steps, population, seed, obs_norm
 
     def run(self) -> tuple[int, float]:
@@ -487,11 +512,12 @@ class Older:
 
 # -- measuring -------------------------------------------------------------------------------------
 def _cpu_seconds() -> float:
-    return time.process_time()   # user + system time of the process, all its threads
+    return time.process_time()  # user + system time of the process, all its threads
 
 
-def interleaved(candidates: dict[str, object], repeats: int, progress: Callable[[str], None] | None = None
-                ) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+def interleaved(
+    candidates: dict[str, object], repeats: int, progress: Callable[[str], None] | None = None
+) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
     """env-steps/s of each candidate and the process CPU time (all threads) per env-step in us, each
     over `repeats` rounds, the order reversed every other round. The CPU time counts the work, not
     the scheduling: on a machine that other jobs load it moves much less than the rates do."""
@@ -499,7 +525,7 @@ def interleaved(candidates: dict[str, object], repeats: int, progress: Callable[
     rates: dict[str, list[float]] = {name: [] for name in names}
     cpu: dict[str, list[float]] = {name: [] for name in names}
     for r in range(repeats):
-        for name in (names if r % 2 == 0 else names[::-1]):
+        for name in names if r % 2 == 0 else names[::-1]:
             cpu_start = _cpu_seconds()
             steps, seconds = candidates[name].run()
             cpu[name].append((_cpu_seconds() - cpu_start) / max(steps, 1) * 1e6)
@@ -525,8 +551,9 @@ def priming_norm(task: str, steps: int, seed: int):
         evaluator.close()
 
 
-def measure_population(settings: Settings, population: int, obs_norm, dt: float,
-                       progress: Callable[[str], None] | None = None) -> list[dict]:
+def measure_population(
+    settings: Settings, population: int, obs_norm, dt: float, progress: Callable[[str], None] | None = None
+) -> list[dict]:
     """One row per thread count: medians of (a)-(d) and their paired ratios."""
     from engine import config as cfg
 
@@ -535,20 +562,25 @@ def measure_population(settings: Settings, population: int, obs_norm, dt: float,
     candidates: dict[str, object] = {}
     try:
         for threads in settings.threads:
-            candidates[f"physics/{threads}"] = Physics(settings.task, population, threads, settings.steps,
-                                                       settings.seed, kwargs)
-            candidates[f"engine/{threads}"] = Engine(settings.task, population, threads, settings.steps,
-                                                     settings.seed, obs_norm)
+            candidates[f"physics/{threads}"] = Physics(
+                settings.task, population, threads, settings.steps, settings.seed, kwargs
+            )
+            candidates[f"engine/{threads}"] = Engine(
+                settings.task, population, threads, settings.steps, settings.seed, obs_norm
+            )
         # the trajectories are the same at every thread count: record them once
         seeds, steps, cpu_split = candidates[f"engine/{settings.threads[-1]}"].record()
         for threads in settings.threads:
             candidates[f"replay/{threads}"] = Replay(settings.task, population, threads, seeds, steps, kwargs)
         last = settings.threads[-1]
-        counts = {"random": count_physics(candidates[f"physics/{last}"]),
-                  "engine": count_physics(candidates[f"replay/{last}"])}
+        counts = {
+            "random": count_physics(candidates[f"physics/{last}"]),
+            "engine": count_physics(candidates[f"replay/{last}"]),
+        }
         if run_slow:
-            candidates["reference"] = Reference(settings.task, population, settings.slow_steps, settings.seed,
-                                                obs_norm, dt)
+            candidates["reference"] = Reference(
+                settings.task, population, settings.slow_steps, settings.seed, obs_norm, dt
+            )
             candidates["older"] = Older(settings.task, population, settings.slow_steps, settings.seed, obs_norm, dt)
         # each engine between its two physics floors, so that a pair's runs are close in time
         order = [f"{kind}/{t}" for t in settings.threads for kind in ("physics", "engine", "replay")]
@@ -572,20 +604,37 @@ def measure_population(settings: Settings, population: int, obs_norm, dt: float,
         a, a_same, b = med[f"physics/{threads}"], med[f"replay/{threads}"], med[f"engine/{threads}"]
         c, d = med.get("reference"), med.get("older")
         engine = f"engine/{threads}"
-        rows.append(dict(
-            P=population, threads=threads, physics=a, physics_same_actions=a_same, engine=b, reference=c, older=d,
-            b_over_a=paired(engine, f"physics/{threads}"), b_over_a_same=paired(engine, f"replay/{threads}"),
-            b_over_c=paired(engine, "reference"), b_over_d=paired(engine, "older"),
-            engine_us_per_individual_step=1e6 / b,
-            cpu_us_per_env_step={"physics": cpu_med[f"physics/{threads}"],
-                                 "physics_same_actions": cpu_med[f"replay/{threads}"],
-                                 "engine": cpu_med[f"engine/{threads}"],
-                                 "reference": cpu_med.get("reference"), "older": cpu_med.get("older")},
-            engine_cpu_split=cpu_split, engine_cpu_split_threads=settings.threads[-1],
-            physics_counters=counts,
-            ranges={name: _range(values) for name, values in rates.items()
-                    if name in (f"physics/{threads}", f"replay/{threads}", f"engine/{threads}", "reference", "older")},
-        ))
+        rows.append(
+            dict(
+                P=population,
+                threads=threads,
+                physics=a,
+                physics_same_actions=a_same,
+                engine=b,
+                reference=c,
+                older=d,
+                b_over_a=paired(engine, f"physics/{threads}"),
+                b_over_a_same=paired(engine, f"replay/{threads}"),
+                b_over_c=paired(engine, "reference"),
+                b_over_d=paired(engine, "older"),
+                engine_us_per_individual_step=1e6 / b,
+                cpu_us_per_env_step={
+                    "physics": cpu_med[f"physics/{threads}"],
+                    "physics_same_actions": cpu_med[f"replay/{threads}"],
+                    "engine": cpu_med[f"engine/{threads}"],
+                    "reference": cpu_med.get("reference"),
+                    "older": cpu_med.get("older"),
+                },
+                engine_cpu_split=cpu_split,
+                engine_cpu_split_threads=settings.threads[-1],
+                physics_counters=counts,
+                ranges={
+                    name: _range(values)
+                    for name, values in rates.items()
+                    if name in (f"physics/{threads}", f"replay/{threads}", f"engine/{threads}", "reference", "older")
+                },
+            )
+        )
     return rows
 
 
@@ -609,8 +658,13 @@ print(json.dumps({"peak_rss_mib": peak_rss_since_exec_mib(), "env_steps": result
 
 def memory_probe(task: str, population: int, threads: int, steps: int = MEMORY_PROBE_STEPS) -> float:
     """Peak RSS (MiB) of a fresh process that evaluates P simulations of the engine."""
-    out = subprocess.run([sys.executable, "-c", _PROBE, task, str(population), str(threads), str(steps)],
-                         cwd=ROOT, capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE, task, str(population), str(threads), str(steps)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return float(json.loads(out.stdout.strip().splitlines()[-1])["peak_rss_mib"])
 
 
@@ -624,12 +678,28 @@ def startup_seconds(task: str) -> list[dict]:
             times = []
             for attempt in range(2):
                 start = time.perf_counter()
-                subprocess.run([sys.executable, "run.py", "evolve", *extra, "--generations", "1", "--steps", "1",
-                                "--quiet", "--out", str(Path(tmp) / f"run{k}-{attempt}")],
-                               cwd=ROOT, check=True, capture_output=True)
+                subprocess.run(
+                    [
+                        sys.executable,
+                        "run.py",
+                        "evolve",
+                        *extra,
+                        "--generations",
+                        "1",
+                        "--steps",
+                        "1",
+                        "--quiet",
+                        "--out",
+                        str(Path(tmp) / f"run{k}-{attempt}"),
+                    ],
+                    cwd=ROOT,
+                    check=True,
+                    capture_output=True,
+                )
                 times.append(time.perf_counter() - start)
-            results.append({"command": " ".join(["python run.py evolve", *extra]), "first_s": times[0],
-                            "second_s": times[1]})
+            results.append(
+                {"command": " ".join(["python run.py evolve", *extra]), "first_s": times[0], "second_s": times[1]}
+            )
     return results
 
 
@@ -650,8 +720,13 @@ def run(settings: Settings, progress: Callable[[str], None] | None = None) -> di
     memory = []
     if settings.memory:
         for population in settings.populations:
-            memory.append({"P": population, "threads": max(settings.threads),
-                           "peak_rss_mib": memory_probe(settings.task, population, max(settings.threads))})
+            memory.append(
+                {
+                    "P": population,
+                    "threads": max(settings.threads),
+                    "peak_rss_mib": memory_probe(settings.task, population, max(settings.threads)),
+                }
+            )
     startup = startup_seconds(settings.task) if settings.startup else None
     return {
         "settings": asdict(settings),
@@ -659,7 +734,7 @@ def run(settings: Settings, progress: Callable[[str], None] | None = None) -> di
         "rows": rows,
         "memory": memory,
         "memory_method": RSS_METHOD + "; one fresh process per P building the engine's evaluator and "
-                                      f"evaluating {MEMORY_PROBE_STEPS} steps",
+        f"evaluating {MEMORY_PROBE_STEPS} steps",
         "process_peak_rss_mib": peak_rss_mib(),
         "startup": startup,
         "cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
@@ -680,8 +755,11 @@ def command_line(settings: Settings) -> str:
     for name in ("steps", "slow_steps", "repeats", "slow_max_population"):
         if getattr(settings, name) != getattr(default, name):
             parts.append(f"--{name.replace('_', '-')} {getattr(settings, name)}")
-    for flag, on in (("--force-slow", settings.force_slow), ("--no-memory", not settings.memory),
-                     ("--no-startup", not settings.startup)):
+    for flag, on in (
+        ("--force-slow", settings.force_slow),
+        ("--no-memory", not settings.memory),
+        ("--no-startup", not settings.startup),
+    ):
         if on:
             parts.append(flag)
     return " ".join(parts)
@@ -722,48 +800,66 @@ def format_report(report: dict) -> str:
         f"{'(d) older':>9} {'b/a':>5} {'b/a*':>5} {'b/c':>5} {'b/d':>6} {'us/indiv-step':>13}",
     ]
     for row in report["rows"]:
-        lines.append(f"{row['P']:>6} {row['threads']:>3} {_rate(row['physics']):>11} "
-                     f"{_rate(row['physics_same_actions']):>10} {_rate(row['engine']):>10} "
-                     f"{_rate(row['reference']):>8} {_rate(row['older']):>9} {_ratio(row['b_over_a']):>5} "
-                     f"{_ratio(row['b_over_a_same']):>5} {_ratio(row['b_over_c']):>5} {_ratio(row['b_over_d']):>6} "
-                     f"{row['engine_us_per_individual_step']:>13.2f}")
+        lines.append(
+            f"{row['P']:>6} {row['threads']:>3} {_rate(row['physics']):>11} "
+            f"{_rate(row['physics_same_actions']):>10} {_rate(row['engine']):>10} "
+            f"{_rate(row['reference']):>8} {_rate(row['older']):>9} {_ratio(row['b_over_a']):>5} "
+            f"{_ratio(row['b_over_a_same']):>5} {_ratio(row['b_over_c']):>5} {_ratio(row['b_over_d']):>6} "
+            f"{row['engine_us_per_individual_step']:>13.2f}"
+        )
     lines.append("CPU time per env-step (us, process total over all threads; the work, whatever the load):")
     for row in report["rows"]:
         c = row["cpu_us_per_env_step"]
-        lines.append(f"{row['P']:>6} {row['threads']:>3}  (a) {c['physics']:.2f}  (a*) {c['physics_same_actions']:.2f}  "
-                     f"(b) {c['engine']:.2f}  (c) {_cpu(c['reference'])}  (d) {_cpu(c['older'])}  "
-                     f"engine work over its physics: {_over(c['engine'], c['physics_same_actions'])}")
-    lines.append("where (b)'s CPU goes (one untimed evaluation, each lane thread's CPU time, us per env-step): "
-                 "physics | rest of Pool.step (obs, reward, flags) | policy kernel | per-rollout setup (resets, "
-                 "genomes, W0) | rest of the engine")
+        lines.append(
+            f"{row['P']:>6} {row['threads']:>3}  (a) {c['physics']:.2f}  (a*) {c['physics_same_actions']:.2f}  "
+            f"(b) {c['engine']:.2f}  (c) {_cpu(c['reference'])}  (d) {_cpu(c['older'])}  "
+            f"engine work over its physics: {_over(c['engine'], c['physics_same_actions'])}"
+        )
+    lines.append(
+        "where (b)'s CPU goes (one untimed evaluation, each lane thread's CPU time, us per env-step): "
+        "physics | rest of Pool.step (obs, reward, flags) | policy kernel | per-rollout setup (resets, "
+        "genomes, W0) | rest of the engine"
+    )
     for row in report["rows"]:
         if row["threads"] != row["engine_cpu_split_threads"]:
             continue
         split = row["engine_cpu_split"]
         physics = split["physics"]
         parts = ("pool_obs_reward", "kernel", "setup", "engine_rest")
-        lines.append(f"{row['P']:>6} {row['threads']:>3}  {physics:.2f} | "
-                     + " | ".join(f"{split[k]:.2f} ({_share(split[k], physics)})" for k in parts)
-                     + f"; all but physics {_share(sum(split[k] for k in parts), physics)} of physics")
-    lines.append("why (a*) costs more than (a): MuJoCo's counters after each env-step (one untimed pass each), "
-                 "random actions -> the engine's actions")
+        lines.append(
+            f"{row['P']:>6} {row['threads']:>3}  {physics:.2f} | "
+            + " | ".join(f"{split[k]:.2f} ({_share(split[k], physics)})" for k in parts)
+            + f"; all but physics {_share(sum(split[k] for k in parts), physics)} of physics"
+        )
+    lines.append(
+        "why (a*) costs more than (a): MuJoCo's counters after each env-step (one untimed pass each), "
+        "random actions -> the engine's actions"
+    )
     for row in report["rows"]:
         if row["threads"] != row["engine_cpu_split_threads"] or "physics_counters" not in row:
             continue
         r, e = row["physics_counters"]["random"], row["physics_counters"]["engine"]
-        lines.append(f"{row['P']:>6}      contacts {r['ncon']:.2f} -> {e['ncon']:.2f}, constraint rows "
-                     f"{r['nefc']:.1f} -> {e['nefc']:.1f}, solver iterations {r['solver_niter']:.2f} -> "
-                     f"{e['solver_niter']:.2f}")
+        lines.append(
+            f"{row['P']:>6}      contacts {r['ncon']:.2f} -> {e['ncon']:.2f}, constraint rows "
+            f"{r['nefc']:.1f} -> {e['nefc']:.1f}, solver iterations {r['solver_niter']:.2f} -> "
+            f"{e['solver_niter']:.2f}"
+        )
     load = report.get("load_average")
     if load:
         lines.append(f"load average (1 min) at start {load['start']:.2f}, at end {load['end']:.2f}")
     if report["memory"]:
-        lines.append("peak memory of the engine, P simulations with their networks, a fresh process each "
-                     "(VmHWM): " + ", ".join(f"P={m['P']}: {m['peak_rss_mib']:.0f} MiB" for m in report["memory"]))
-    lines.append(f"peak memory of this benchmark process (ru_maxrss; (c) and (d) hold ~1 MiB per gymnasium env): "
-                 f"{report['process_peak_rss_mib']:.0f} MiB")
+        lines.append(
+            "peak memory of the engine, P simulations with their networks, a fresh process each "
+            "(VmHWM): " + ", ".join(f"P={m['P']}: {m['peak_rss_mib']:.0f} MiB" for m in report["memory"])
+        )
+    lines.append(
+        f"peak memory of this benchmark process (ru_maxrss; (c) and (d) hold ~1 MiB per gymnasium env): "
+        f"{report['process_peak_rss_mib']:.0f} MiB"
+    )
     for entry in report["startup"] or []:
-        lines.append(f"start-up to the end of generation 1 (1 step), `{entry['command']} --generations 1 --steps 1`:"
-                     f" {entry['first_s']:.1f} s first run, {entry['second_s']:.1f} s second run (warm cache)")
+        lines.append(
+            f"start-up to the end of generation 1 (1 step), `{entry['command']} --generations 1 --steps 1`:"
+            f" {entry['first_s']:.1f} s first run, {entry['second_s']:.1f} s second run (warm cache)"
+        )
     lines.append(f"command: {report['command']}   ({report['wall_s']:.0f} s)")
     return "\n".join(lines)

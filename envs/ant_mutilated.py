@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from typing import Sequence
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
@@ -56,7 +56,7 @@ class AntMutilatedConfig(AntConfig, _MutilationConfig):
 
 
 def _ankle_pattern(geom: str) -> re.Pattern:
-    return re.compile(r'(<geom\s+fromto=")([^"]*)("\s+name="%s")' % re.escape(geom))
+    return re.compile(r'(<geom\s+fromto=")([^"]*)("\s+name="' + re.escape(geom) + '")')
 
 
 @register_task

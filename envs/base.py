@@ -80,9 +80,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, Callable, ClassVar, Sequence
+from typing import Any, ClassVar
 
 import gymnasium
 import mujoco
@@ -769,7 +770,11 @@ class Pool:
         good = np.flatnonzero(finite)
         if len(good):
             self._step(actions[good], sel[good], obs[: len(good)], reward[: len(good)], terminated[: len(good)])
-            good_obs, good_reward, good_term = obs[: len(good)].copy(), reward[: len(good)].copy(), terminated[: len(good)].copy()
+            good_obs, good_reward, good_term = (
+                obs[: len(good)].copy(),
+                reward[: len(good)].copy(),
+                terminated[: len(good)].copy(),
+            )
         bad = np.flatnonzero(~finite)
         self._flags["nonfinite_action"][sel[bad]] = True
         self.task._get_obs(Frame(self.sims, sel[bad]), obs[bad])

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
@@ -184,7 +184,7 @@ class PendulumCheetah(HalfCheetah):
         out = super().info(frame)
         starts = _CHEETAH_NQ + 7 * np.arange(len(self.pendulum_x))
         out["pendulum_pos"] = frame.qpos[:, starts[:, None] + np.arange(3)]
-        out["pendulum_hit"] = (self._hit.copy() if frame.ids is None else self._hit[frame.ids])
+        out["pendulum_hit"] = self._hit.copy() if frame.ids is None else self._hit[frame.ids]
         return out
 
 

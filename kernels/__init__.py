@@ -11,6 +11,7 @@ Usable on its own as a plasticity backend::
 
 Each class has a float64 numpy twin in `kernels.reference` with the same semantics.
 """
+
 from ._runtime import cache_dir, init, is_initialized, threads
 from .gru import GRUPolicy
 from .hebbian import HebbianMLP

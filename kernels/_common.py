@@ -1,7 +1,8 @@
 """Argument checking and small helpers shared by the Taichi policies and their numpy references."""
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -78,7 +79,7 @@ def split_layers(flat: np.ndarray, layer_shapes) -> list[np.ndarray]:
     """(P, sum(out*in)) -> list of (P, out, in) views."""
     out, start = [], 0
     for o, i in layer_shapes:
-        out.append(flat[:, start:start + o * i].reshape(len(flat), o, i))
+        out.append(flat[:, start : start + o * i].reshape(len(flat), o, i))
         start += o * i
     return out
 

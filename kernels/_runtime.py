@@ -1,4 +1,5 @@
 """Taichi start-up shared by every kernel in this package."""
+
 from __future__ import annotations
 
 import contextlib

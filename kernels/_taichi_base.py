@@ -45,8 +45,14 @@ def fast_tanh(x):
 
 
 # exp2 on [-1/2, 1/2]: Cephes exp2f's polynomial (float32) and exp2's rational form (float64).
-_EXP2_F32 = (1.535336188319500e-4, 1.339887440266574e-3, 9.618437357674640e-3,
-             5.550332471162809e-2, 2.402264791363012e-1, 6.931472028550421e-1)
+_EXP2_F32 = (
+    1.535336188319500e-4,
+    1.339887440266574e-3,
+    9.618437357674640e-3,
+    5.550332471162809e-2,
+    2.402264791363012e-1,
+    6.931472028550421e-1,
+)
 _EXP2_F64_P = (2.30933477057345225087e-2, 2.02020656693165307700e1, 1.51390680115615096133e3)
 _EXP2_F64_Q = (2.33184211722314911771e2, 4.36821166879210612817e3)
 
@@ -156,11 +162,11 @@ class AdaptiveLaunch:
 
     def __init__(self, serial, parallel):
         self._variants = (serial, parallel)
-        self._times = {}                # (variant, key) -> recent seconds per call
-        self._best = {}                 # key -> variant in use
-        self._calls = {}                # key -> calls so far
-        self._warm = [False, False]     # a variant's first call compiles it: not timed
-        self.calls = [0, 0]             # calls per variant: (serial, parallel)
+        self._times = {}  # (variant, key) -> recent seconds per call
+        self._best = {}  # key -> variant in use
+        self._calls = {}  # key -> calls so far
+        self._warm = [False, False]  # a variant's first call compiles it: not timed
+        self.calls = [0, 0]  # calls per variant: (serial, parallel)
 
     def _cost(self, variant, key):
         times = self._times.get((variant, key), ())
@@ -170,7 +176,7 @@ class AdaptiveLaunch:
         n = self._calls.get(key, 0)
         self._calls[key] = n + 1
         counts = [len(self._times.get((v, key), ())) for v in (0, 1)]
-        if min(counts) < 3:                 # measure both a few times first
+        if min(counts) < 3:  # measure both a few times first
             choice = 0 if counts[0] <= counts[1] else 1
         else:
             best = self._best.get(key, 0)
@@ -184,7 +190,7 @@ class AdaptiveLaunch:
             return
         times = self._times.setdefault((choice, key), [])
         times.append(elapsed)
-        del times[:-self.SAMPLES]
+        del times[: -self.SAMPLES]
         serial, parallel = self._cost(0, key), self._cost(1, key)
         if serial is not None and parallel is not None:
             best = self._best.get(key, 0)
@@ -305,9 +311,15 @@ class TaichiPolicy:
         """`out` of `step`: None (the internal buffer) or a C-contiguous array of the net's dtype."""
         if out is None:
             return self._actions
-        if (not isinstance(out, np.ndarray) or out.shape != (self.population, width)
-                or out.dtype != self.np_dtype or not out.flags.c_contiguous):
-            raise ValueError(f"out must be a C-contiguous {self.dtype_name} array of shape ({self.population}, {width})")
+        if (
+            not isinstance(out, np.ndarray)
+            or out.shape != (self.population, width)
+            or out.dtype != self.np_dtype
+            or not out.flags.c_contiguous
+        ):
+            raise ValueError(
+                f"out must be a C-contiguous {self.dtype_name} array of shape ({self.population}, {width})"
+            )
         return out
 
     def parallel_share(self) -> float:

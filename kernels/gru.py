@@ -1,4 +1,5 @@
 """Population-batched GRU policies: recurrence instead of plasticity, the paper's GRU baseline."""
+
 import numpy as np
 import taichi as ti
 
@@ -77,7 +78,7 @@ class GRUPolicy(TaichiPolicy):
                     if g < 2 * H:
                         gates[p, g] = 1.0 / (1.0 + ti.exp(-(from_input + from_hidden)))
                     else:
-                        gates[p, g] = from_input     # n needs r * (Wh_n h): keep both parts
+                        gates[p, g] = from_input  # n needs r * (Wh_n h): keep both parts
                         gates[p, g - 2 * H] = gates[p, g - 2 * H] * from_hidden  # r * Wh_n h
                 for i in range(H):
                     candidate = fast_tanh(gates[p, 2 * H + i] + gates[p, i])

@@ -51,9 +51,20 @@ class HebbianMLP(TaichiPolicy):
     `nonfinite()` and their weights frozen; the others are unaffected.
     """
 
-    def __init__(self, sizes=(17, 16, 6), population=1, window=1, update_every=1,
-                 normalization="max", clip=5.0, rule="eta_abcd", eta=0.05, dtype="float32", threads=None,
-                 init_range=0.1):
+    def __init__(
+        self,
+        sizes=(17, 16, 6),
+        population=1,
+        window=1,
+        update_every=1,
+        normalization="max",
+        clip=5.0,
+        rule="eta_abcd",
+        eta=0.05,
+        dtype="float32",
+        threads=None,
+        init_range=0.1,
+    ):
         super().__init__(population, dtype, threads)
         self.init_range = check_init_range(init_range)
         self.sizes = check_sizes(sizes)
@@ -106,13 +117,14 @@ class HebbianMLP(TaichiPolicy):
         planes, start = [], 0
         for o, i in self.layer_shapes:
             size = self.num_coefficients * o * i
-            block = g[:, start:start + size].reshape(self.population, self.num_coefficients, o, i)
+            block = g[:, start : start + size].reshape(self.population, self.num_coefficients, o, i)
             planes.append(block.transpose(0, 1, 3, 2).reshape(self.population, self.num_coefficients, i * o))
             start += size
         self._coef.from_numpy(np.ascontiguousarray(np.concatenate(planes, axis=2)))
 
     def reset(self, weights=None, seed=0) -> None:
-        """Start an episode: W0 ~ U(-init_range, init_range) (or the given list of (P, out, in)), buffers emptied, t = 0.
+        """Start an episode: W0 ~ U(-init_range, init_range) (or the given list of (P, out, in)), buffers
+        emptied, t = 0.
 
         seed: an int, or one int per individual (see `kernels._common.initial_weights`).
         """
@@ -120,9 +132,12 @@ class HebbianMLP(TaichiPolicy):
             weights = initial_weights(self.layer_shapes, self.population, seed, self.init_range)
         if len(weights) != len(self.layer_shapes):
             raise ValueError(f"weights must be a list of {len(self.layer_shapes)} arrays; got {len(weights)}")
-        flat = [as_batch(f"weights[{k}]", w, (self.population, o, i), self.np_dtype)
-                .transpose(0, 2, 1).reshape(self.population, -1)
-                for k, (w, (o, i)) in enumerate(zip(weights, self.layer_shapes))]
+        flat = [
+            as_batch(f"weights[{k}]", w, (self.population, o, i), self.np_dtype)
+            .transpose(0, 2, 1)
+            .reshape(self.population, -1)
+            for k, (w, (o, i)) in enumerate(zip(weights, self.layer_shapes))
+        ]
         self._W.from_numpy(np.ascontiguousarray(np.concatenate(flat, axis=1)))
         self._nonfinite.fill(0)
         self.t = 0
@@ -154,8 +169,10 @@ class HebbianMLP(TaichiPolicy):
     def weights(self) -> list[np.ndarray]:
         """Current weights, one (P, out, in) array per layer (copies)."""
         flat = self._W.to_numpy()
-        return [np.ascontiguousarray(w.transpose(0, 2, 1))
-                for w in split_layers(flat, [(i, o) for o, i in self.layer_shapes])]
+        return [
+            np.ascontiguousarray(w.transpose(0, 2, 1))
+            for w in split_layers(flat, [(i, o) for o, i in self.layer_shapes])
+        ]
 
     def set_plastic(self, mask) -> None:
         """(P,) bool: False freezes that individual's weights (forward passes and buffers go on)."""
@@ -187,7 +204,7 @@ class HebbianMLP(TaichiPolicy):
         has_eta = self.num_coefficients == 5
         W, coef, act, history, mean = self._W, self._coef, self._act, self._history, self._mean
         plastic, nonfinite = self._plastic, self._nonfinite
-        activity = mean if window > 1 else act     # pre/post of the update: window means or the step's
+        activity = mean if window > 1 else act  # pre/post of the update: window means or the step's
 
         @ti.func
         def update_layer(p, k: ti.template()):
@@ -241,8 +258,14 @@ class HebbianMLP(TaichiPolicy):
             return layer_bad
 
         @ti.kernel
-        def step_kernel(obs: ti.types.ndarray(ndim=2), out: ti.types.ndarray(ndim=2), count: ti.i32,
-                        slot: ti.i32, filled: ti.i32, do_update: ti.i32):
+        def step_kernel(
+            obs: ti.types.ndarray(ndim=2),
+            out: ti.types.ndarray(ndim=2),
+            count: ti.i32,
+            slot: ti.i32,
+            filled: ti.i32,
+            do_update: ti.i32,
+        ):
             ti.loop_config(**loop_config)
             for index in range(count):
                 p = individual(index, limit)

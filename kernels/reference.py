@@ -4,18 +4,19 @@ They are the float64 ground truth the Taichi kernels are tested against, and (in
 "same math batched in numpy" baseline of the benchmarks. Semantics and genome layouts are those
 documented on the Taichi classes in `kernels.hebbian`, `kernels.static` and `kernels.gru`.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from ._common import (
-    check_init_range,
     DTYPES,
     NORMALIZATIONS,
     RULES,
     as_batch,
     as_mask,
     check_choice,
+    check_init_range,
     check_positive_int,
     check_sizes,
     initial_weights,
@@ -25,8 +26,19 @@ from ._common import (
 class ReferenceHebbianMLP:
     """numpy twin of `kernels.HebbianMLP` (same constructor, genome layout and step semantics)."""
 
-    def __init__(self, sizes, population, window=1, update_every=1, normalization="max",
-                 clip=5.0, rule="eta_abcd", eta=0.05, dtype="float64", init_range=0.1):
+    def __init__(
+        self,
+        sizes,
+        population,
+        window=1,
+        update_every=1,
+        normalization="max",
+        clip=5.0,
+        rule="eta_abcd",
+        eta=0.05,
+        dtype="float64",
+        init_range=0.1,
+    ):
         self.sizes = check_sizes(sizes)
         self.init_range = check_init_range(init_range)
         self.population = check_positive_int("population", population)
@@ -51,7 +63,7 @@ class ReferenceHebbianMLP:
         start = 0
         for k, (o, i) in enumerate(self.layer_shapes):
             size = self.num_coefficients * o * i
-            block = g[:, start:start + size].reshape(self.population, self.num_coefficients, o, i)
+            block = g[:, start : start + size].reshape(self.population, self.num_coefficients, o, i)
             self.coefficients[k] = np.ascontiguousarray(block.transpose(1, 0, 2, 3))
             start += size
 
@@ -60,9 +72,11 @@ class ReferenceHebbianMLP:
             weights = initial_weights(self.layer_shapes, self.population, seed, self.init_range)
         if len(weights) != len(self.layer_shapes):
             raise ValueError(f"weights must be a list of {len(self.layer_shapes)} arrays; got {len(weights)}")
-        self.W = [as_batch(f"weights[{k}]", w, (self.population, o, i), self.dtype).copy()
-                  for k, (w, (o, i)) in enumerate(zip(weights, self.layer_shapes))]
-        self.history = [[] for _ in self.sizes]   # per unit group: the last `window` activations
+        self.W = [
+            as_batch(f"weights[{k}]", w, (self.population, o, i), self.dtype).copy()
+            for k, (w, (o, i)) in enumerate(zip(weights, self.layer_shapes))
+        ]
+        self.history = [[] for _ in self.sizes]  # per unit group: the last `window` activations
         self.t = 0
         self.nonfinite[:] = False
 
@@ -80,7 +94,7 @@ class ReferenceHebbianMLP:
             activations.append(x)
         for history, a in zip(self.history, activations):
             history.append(a)
-            del history[:-self.window]
+            del history[: -self.window]
         self.nonfinite |= ~np.isfinite(x).all(axis=1)
         if self.t % self.update_every == 0:
             self._update()
@@ -101,7 +115,7 @@ class ReferenceHebbianMLP:
             if self.normalization == "clip":
                 new = W + np.clip(dW, -self.clip, self.clip)
             elif self.normalization == "oja":
-                new = W + dW - eta * post ** 2 * W
+                new = W + dW - eta * post**2 * W
             else:
                 new = W + dW
             if self.normalization == "max":
@@ -132,10 +146,10 @@ class ReferenceStaticMLP:
         g = as_batch("genomes", genomes, (self.population, self.genome_size), self.dtype)
         self.W, self.b, start = [], [], 0
         for o, i in self.layer_shapes:
-            self.W.append(g[:, start:start + o * i].reshape(-1, o, i))
+            self.W.append(g[:, start : start + o * i].reshape(-1, o, i))
             start += o * i
             if self.bias:
-                self.b.append(g[:, start:start + o])
+                self.b.append(g[:, start : start + o])
                 start += o
             else:
                 self.b.append(np.zeros((self.population, o), self.dtype))
@@ -172,7 +186,7 @@ class ReferenceGRUPolicy:
         parts, start = [], 0
         for shape in ((3 * H, n), (3 * H, H), (3 * H,), (m, H), (m,)):
             size = int(np.prod(shape))
-            parts.append(g[:, start:start + size].reshape(P, *shape))
+            parts.append(g[:, start : start + size].reshape(P, *shape))
             start += size
         self.Wx, self.Wh, self.b, self.Wo, self.bo = parts
 
@@ -186,8 +200,8 @@ class ReferenceGRUPolicy:
         gx = np.einsum("pgi,pi->pg", self.Wx, x) + self.b
         gh = np.einsum("pgi,pi->pg", self.Wh, self.h)
         r = 1.0 / (1.0 + np.exp(-(gx[:, :H] + gh[:, :H])))
-        z = 1.0 / (1.0 + np.exp(-(gx[:, H:2 * H] + gh[:, H:2 * H])))
-        n = np.tanh(gx[:, 2 * H:] + r * gh[:, 2 * H:])
+        z = 1.0 / (1.0 + np.exp(-(gx[:, H : 2 * H] + gh[:, H : 2 * H])))
+        n = np.tanh(gx[:, 2 * H :] + r * gh[:, 2 * H :])
         self.h = ((1.0 - z) * n + z * self.h).astype(self.dtype)
         a = np.tanh(np.einsum("poi,pi->po", self.Wo, self.h) + self.bo)
         self.nonfinite |= ~np.isfinite(a).all(axis=1)

@@ -1,4 +1,5 @@
 """Population-batched static (non-plastic) tanh MLPs, the directly evolved baselines."""
+
 import numpy as np
 import taichi as ti
 

@@ -1,15 +1,30 @@
 """engine.analysis on synthetic signals: plasticity, the fixed-point criterion, spectra, PCA, self-distance,
 collision/recovery, freeze, CIs, parsers and the atomic JSON writer."""
+
 import json
 import math
 
 import numpy as np
 import pytest
 
-from engine.analysis import (collision_analysis, convergence_ratio, convergence_verdict, distance_to,
-                             dominant_frequencies, dominant_frequency, freeze_effect, mean_ci, moving_average,
-                             pca_embedding, phase_summary, self_distance, shared_pca, spectrum, total_plasticity,
-                             write_json)
+from engine.analysis import (
+    collision_analysis,
+    convergence_ratio,
+    convergence_verdict,
+    distance_to,
+    dominant_frequencies,
+    dominant_frequency,
+    freeze_effect,
+    mean_ci,
+    moving_average,
+    pca_embedding,
+    phase_summary,
+    self_distance,
+    shared_pca,
+    spectrum,
+    total_plasticity,
+    write_json,
+)
 from engine.analysis.workflows import AnalysisError, parse_mass, parse_times
 
 SHAPES = ((3, 4), (2, 3))  # 12 + 6 weights
@@ -21,9 +36,9 @@ def toy_weights(T=50, seed=0):
 
 def test_total_plasticity_sums_layer_frobenius_norms():
     W = np.zeros((3, 18))
-    W[1, :12] = 1.0           # layer 0 changes by a 3x4 block of ones: norm sqrt(12)
+    W[1, :12] = 1.0  # layer 0 changes by a 3x4 block of ones: norm sqrt(12)
     W[2, :12] = 1.0
-    W[2, 12:] = 2.0           # then layer 1 by a 2x3 block of twos: norm sqrt(24)
+    W[2, 12:] = 2.0  # then layer 1 by a 2x3 block of twos: norm sqrt(24)
     dW = total_plasticity(W, SHAPES)
     assert dW.shape == (2,)
     assert np.allclose(dW, [math.sqrt(12), math.sqrt(24)])
@@ -130,16 +145,16 @@ def test_collision_recovery_and_weight_return():
     rewards = np.full(T, 5.0)
     contact = np.zeros(T, bool)
     contact[200:203] = True
-    rewards[200:240] = 0.0                       # the gait breaks for 2 s, then comes back
+    rewards[200:240] = 0.0  # the gait breaks for 2 s, then comes back
     W = np.zeros((T + 1, 18))
-    W[:, 0] = 1.0 + 1e-5 * np.sin(np.arange(T + 1))   # a fixed point with tiny jitter
-    W[201:300, 1] = np.linspace(0.0, 0.5, 99)     # pushed away after the collision ...
-    W[300:350, 1] = np.linspace(0.5, 0.0, 50)     # ... and back
+    W[:, 0] = 1.0 + 1e-5 * np.sin(np.arange(T + 1))  # a fixed point with tiny jitter
+    W[201:300, 1] = np.linspace(0.0, 0.5, 99)  # pushed away after the collision ...
+    W[300:350, 1] = np.linspace(0.5, 0.0, 50)  # ... and back
     out = collision_analysis(contact, rewards, dt, W, SHAPES)
     assert out["hit"] and out["collision_step"] == 200
     assert out["collision_time_s"] == pytest.approx(201 * dt)
     assert out["baseline_reward"] == pytest.approx(5.0)
-    assert out["reward_drop"] == pytest.approx(5.0)   # the 1 s trailing mean reaches 0
+    assert out["reward_drop"] == pytest.approx(5.0)  # the 1 s trailing mean reaches 0
     assert out["recovered"] and 2.0 <= out["recovery_time_s"] <= 3.0
     assert out["max_excursion"] > 0.4
     assert out["weights_return"] and out["return_distance"] < 1e-3

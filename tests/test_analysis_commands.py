@@ -1,6 +1,6 @@
 """The analysis commands end to end on tiny run folders this module evolves itself (in-process CLI)."""
+
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -9,8 +9,22 @@ from click.testing import CliRunner
 
 import run as run_py
 
-EVOLVE = ["evolve", "--condition", "E", "--generations", "1", "--population", "4", "--repeats", "1",
-          "--steps", "10", "--threads", "1", "--quiet"]
+EVOLVE = [
+    "evolve",
+    "--condition",
+    "E",
+    "--generations",
+    "1",
+    "--population",
+    "4",
+    "--repeats",
+    "1",
+    "--steps",
+    "10",
+    "--threads",
+    "1",
+    "--quiet",
+]
 
 
 def invoke(*args, env=None):
@@ -81,13 +95,33 @@ def test_deploy_run_reproduces_the_engines_fitness(runs):
 
 
 def test_analyze(runs):
-    out = ok("analyze", runs["cheetah"], "--seconds", "2", "--rollouts", "2", "--members", "2", "--init-seeds", "2",
-             "--threads", "1")
+    out = ok(
+        "analyze",
+        runs["cheetah"],
+        "--seconds",
+        "2",
+        "--rollouts",
+        "2",
+        "--members",
+        "2",
+        "--init-seeds",
+        "2",
+        "--threads",
+        "1",
+    )
     assert "written" in out.output
     folder = runs["cheetah"] / "analysis"
     s = check_outputs(folder, "summary.json")
-    assert set(s["figures"]) == {"weights.png", "plasticity.png", "pca.png", "spectra.png", "freeze.png",
-                                 "self_distance.png", "sensitivity.png", "convergence.png"}
+    assert set(s["figures"]) == {
+        "weights.png",
+        "plasticity.png",
+        "pca.png",
+        "spectra.png",
+        "freeze.png",
+        "self_distance.png",
+        "sensitivity.png",
+        "convergence.png",
+    }
     assert s["steps"] == 40 and s["dt"] == pytest.approx(0.05) and s["update_every"] == 4
     assert isinstance(s["verdict"]["fixed_point"], bool) and s["verdict"]["rho"] == 0.9
     assert len(s["plotted_weights"]) == 10 and len(s["fourier"]["weight_indices"]) == 30
@@ -97,8 +131,26 @@ def test_analyze(runs):
     assert len(s["pca"]["explained_variance_ratio"]) == 2
     assert s["self_distance"]["snapshots"] == 41
     # the same rollout count: the deployment reuses the network built above
-    ok("analyze", runs["cheetah"], "--genome", "3", "--seconds", "1", "--rollouts", "2", "--members", "2",
-       "--init-seeds", "2", "--rho", "0.4", "--freeze-at", "0.5s", "--out", runs["cheetah"] / "analysis3")
+    ok(
+        "analyze",
+        runs["cheetah"],
+        "--genome",
+        "3",
+        "--seconds",
+        "1",
+        "--rollouts",
+        "2",
+        "--members",
+        "2",
+        "--init-seeds",
+        "2",
+        "--rho",
+        "0.4",
+        "--freeze-at",
+        "0.5s",
+        "--out",
+        runs["cheetah"] / "analysis3",
+    )
     s3 = json.loads((runs["cheetah"] / "analysis3" / "summary.json").read_text())
     assert s3["genome"] == 3 and s3["verdict"]["rho"] == 0.4 and s3["freeze"]["freeze_step"] == 10
     assert "outside the last population" in one_line_error("analyze", runs["cheetah"], "--genome", "99")
@@ -113,8 +165,14 @@ def test_perturb(runs):
     assert s["task"] == "han/PendulumCheetah-v0" and s["pendulum_mass_kg"] == 50.0 and s["pendulum_x"] == -1.0
     assert s["steps"] == 60 and isinstance(s["hit"], bool)
     if s["hit"]:
-        for key in ("collision_time_s", "reward_drop", "typical_step_distance", "return_distance",
-                    "weights_return", "distance_before_after"):
+        for key in (
+            "collision_time_s",
+            "reward_drop",
+            "typical_step_distance",
+            "return_distance",
+            "weights_return",
+            "distance_before_after",
+        ):
             assert key in s
     # a push instead of the pendulum: the perturbation is the push step
     ok("perturb", runs["cheetah"], "--force", "-1500", "--push-at", "1s", "--seconds", "2", "--out", folder / "push")

@@ -1,4 +1,5 @@
 """engine.deploy on tiny random Hebbian genomes: freeze, switch, push, episode modes, pendulum collisions."""
+
 import numpy as np
 import pytest
 
@@ -50,11 +51,11 @@ def test_freeze_keeps_weights_constant_and_forward_passes_going():
     S = 10
     traj = deploy("HalfCheetah-v5", {}, net, g, None, 30, [4, 4], freeze_at=S, freeze_mask=[False, True])
     plastic, frozen = traj.weights[0], traj.weights[1]
-    assert np.array_equal(plastic[: S + 1], frozen[: S + 1])           # identical until the freeze
-    assert np.all(frozen[S:] == frozen[S])                             # constant after it
-    assert total_plasticity(plastic[S:], traj.layer_shapes).min() > 0   # the control keeps changing
+    assert np.array_equal(plastic[: S + 1], frozen[: S + 1])  # identical until the freeze
+    assert np.all(frozen[S:] == frozen[S])  # constant after it
+    assert total_plasticity(plastic[S:], traj.layer_shapes).min() > 0  # the control keeps changing
     assert np.array_equal(traj.rewards[0, : S + 1], traj.rewards[1, : S + 1])
-    assert not np.array_equal(traj.rewards[0, S + 1:], traj.rewards[1, S + 1:])
+    assert not np.array_equal(traj.rewards[0, S + 1 :], traj.rewards[1, S + 1 :])
     assert np.isfinite(traj.actions[1, S:]).all() and np.abs(np.diff(traj.actions[1, S:], axis=0)).max() > 0
     assert traj.freeze_at == S
 
@@ -68,11 +69,11 @@ def test_switch_keeps_weights_and_changes_the_rule():
     switched = deploy("HalfCheetah-v5", {}, net, a, None, 30, [7], switch=[(S, b[0])])
     fresh_b = deploy("HalfCheetah-v5", {}, net, b, None, 30, [7])
     Wa, Ws, Wb = only_a.weights[0], switched.weights[0], fresh_b.weights[0]
-    assert np.array_equal(Ws[: S + 1], Wa[: S + 1])    # A's trajectory up to the switch, no reset at it
-    assert not np.allclose(Ws[S + 1:], Wa[S + 1:])     # B's rule from the switch on
-    assert not np.allclose(Ws[S + 1:], Wb[S + 1:])     # but from A's weights, not from a fresh start
+    assert np.array_equal(Ws[: S + 1], Wa[: S + 1])  # A's trajectory up to the switch, no reset at it
+    assert not np.allclose(Ws[S + 1 :], Wa[S + 1 :])  # B's rule from the switch on
+    assert not np.allclose(Ws[S + 1 :], Wb[S + 1 :])  # but from A's weights, not from a fresh start
     dW = total_plasticity(Ws, switched.layer_shapes)
-    jump = dW[S]                                        # the first update under B's rule
+    jump = dW[S]  # the first update under B's rule
     assert jump <= dW.max() and np.isfinite(Ws).all()
     assert switched.switch_steps == (S,)
 
@@ -84,7 +85,7 @@ def test_push_changes_velocity_at_its_step():
     pushed = deploy("HalfCheetah-v5", {}, net, g, None, 12, [1], push=(5, -1500.0))
     v0, v1 = plain.info["x_velocity"][0], pushed.info["x_velocity"][0]
     assert np.array_equal(v0[:5], v1[:5])
-    assert v1[5] < v0[5] - 2.0     # 1500 N for 0.05 s on a 14 kg cheetah: about -5 m/s
+    assert v1[5] < v0[5] - 2.0  # 1500 N for 0.05 s on a 14 kg cheetah: about -5 m/s
 
 
 def test_episode_modes_after_termination():
@@ -97,7 +98,7 @@ def test_episode_modes_after_termination():
     i = int(np.flatnonzero(ended)[0])
     n = int(stop.lengths[i])
     assert stop.terminated[i, n - 1] and not stop.alive[i, n:].any()
-    assert np.all(stop.rewards[i, n:] == 0) and np.isnan(stop.weights[i, n + 1:]).all()
+    assert np.all(stop.rewards[i, n:] == 0) and np.isnan(stop.weights[i, n + 1 :]).all()
     assert np.isfinite(stop.rollout_weights(i)).all() and len(stop.rollout_weights(i)) == n + 1
     reset = deploy("Hopper-v5", {}, net, g, None, 150, [0, 1, 2], episode="reset")
     assert reset.alive.all() and np.isfinite(reset.weights).all()
@@ -117,8 +118,16 @@ class SineGait:
 
 
 def test_pendulum_collision_detected_on_a_short_deployment():
-    traj = deploy("han/PendulumCheetah-v0", {"pendulum_x": 1.2}, SineGait(2), np.zeros((2, 1)), None, 60, [2, 3],
-                  record=("rewards", "velocity"))
+    traj = deploy(
+        "han/PendulumCheetah-v0",
+        {"pendulum_x": 1.2},
+        SineGait(2),
+        np.zeros((2, 1)),
+        None,
+        60,
+        [2, 3],
+        record=("rewards", "velocity"),
+    )
     assert traj.weights is None and traj.actions is None
     contact = traj.info["pendulum_contact"]
     assert contact.any(axis=1).all(), "the scripted gait should reach a pendulum 1.2 m ahead within 3 s"

@@ -1,6 +1,7 @@
 """`python run.py bench kernels` runs end to end (tiny settings; no timing assertions), and the
 launch paths it measures (fast launch, parallel and adaptive builds, vector_tanh) compute what the
 plain serial kernel computes."""
+
 import json
 import subprocess
 import sys
@@ -28,7 +29,7 @@ def test_bench_kernels_writes_json_rows(tmp_path):
     for row in rows:
         assert set(row) == {"P", "taichi_us", "numpy_us", "ratio"}
         assert all(isinstance(row[key], float) and row[key] > 0 for key in ("taichi_us", "numpy_us", "ratio"))
-    assert not [p for p in tmp_path.iterdir() if p.name != "rows.json"]   # no temp file left behind
+    assert not [p for p in tmp_path.iterdir() if p.name != "rows.json"]  # no temp file left behind
 
 
 def test_bench_help_lists_kernels():
@@ -52,10 +53,19 @@ def _small_adaptive(cls):
     return type(f"Adaptive{cls.__name__}", (cls,), {"PARALLEL_MIN_POPULATION": 8})
 
 
+def _hebbian(norm, dtype):
+    def build(cls, P, threads):
+        return cls((5, 4, 3), P, window=3, update_every=2, normalization=norm, clip=0.05, dtype=dtype, threads=threads)
+
+    return build
+
+
 POLICIES = {
-    **{f"hebbian-{norm}-{dtype}": (lambda norm, dtype: lambda cls, P, threads: cls(
-        (5, 4, 3), P, window=3, update_every=2, normalization=norm, clip=0.05, dtype=dtype, threads=threads))(norm, dtype)
-       for norm in ("max", "none", "clip", "oja") for dtype in ("float32", "float64")},
+    **{
+        f"hebbian-{norm}-{dtype}": _hebbian(norm, dtype)
+        for norm in ("max", "none", "clip", "oja")
+        for dtype in ("float32", "float64")
+    },
     "static": lambda cls, P, threads: cls((5, 7, 3), P, bias=True, threads=threads),
     "gru": lambda cls, P, threads: cls(5, 4, 3, P, threads=threads),
 }
@@ -85,7 +95,7 @@ def test_serial_parallel_and_adaptive_builds_agree_bit_for_bit(name):
         for other in nets[1:]:
             for w0, w1 in zip(nets[0].weights(), other.weights()):
                 np.testing.assert_array_equal(w0, w1)
-    assert 0 < nets[2].parallel_share() < 1       # both builds of the adaptive pair ran
+    assert 0 < nets[2].parallel_share() < 1  # both builds of the adaptive pair ran
     for net in nets:
         net.close()
 
@@ -94,7 +104,7 @@ def test_serial_parallel_and_adaptive_builds_agree_bit_for_bit(name):
 def test_fast_launch_equals_taichis_own_call(name):
     make, cls = POLICIES[name], CLASSES[name.split("-")[0]]
     fast, plain = make(cls, 6, 1), make(cls, 6, 1)
-    plain._step._fast = None                      # FastLaunch falls back to Taichi's ordinary call
+    plain._step._fast = None  # FastLaunch falls back to Taichi's ordinary call
     rng = np.random.default_rng(1)
     genomes = rng.uniform(-1, 1, (6, fast.genome_size))
     for net in (fast, plain):
@@ -133,13 +143,19 @@ def test_vector_tanh_matches_numpy(dtype):
         for i in range(x.shape[0]):
             y[i] = vector_tanh(x[i], double)
 
-    x = np.concatenate([np.linspace(-25, 25, 200001), np.geomspace(1e-30, 5, 2000), -np.geomspace(1e-30, 5, 2000),
-                        [np.inf, -np.inf, 1e30, -1e30, 800.0, -800.0]]).astype(dtype)
+    x = np.concatenate(
+        [
+            np.linspace(-25, 25, 200001),
+            np.geomspace(1e-30, 5, 2000),
+            -np.geomspace(1e-30, 5, 2000),
+            [np.inf, -np.inf, 1e30, -1e30, 800.0, -800.0],
+        ]
+    ).astype(dtype)
     y = np.empty_like(x)
     apply(x, y)
     expected = np.tanh(x.astype(np.float64))
-    assert np.abs(y - expected).max() <= 2 * np.finfo(dtype).eps      # same error class as fast_tanh
-    assert np.all(np.abs(y[np.abs(x) > 20]) == 1)                       # saturates exactly
+    assert np.abs(y - expected).max() <= 2 * np.finfo(dtype).eps  # same error class as fast_tanh
+    assert np.all(np.abs(y[np.abs(x) > 20]) == 1)  # saturates exactly
     nan = np.array([np.nan], dtype)
     apply(nan, y[:1])
     assert np.isnan(y[0])

@@ -110,7 +110,9 @@ def test_atomic_write_bytes_creates_parents_and_overwrites(tmp_path):
 def test_loading_never_unpickles(tmp_path):
     # A hand-made npz whose member is an object array: np.load would need pickle to read it.
     evil = tmp_path / "shared.npz"
-    np.savez(evil, payload=np.array([{"a": 1}, None], dtype=object), **{"__meta_json__": np.frombuffer(b"{}", np.uint8)})
+    np.savez(
+        evil, payload=np.array([{"a": 1}, None], dtype=object), **{"__meta_json__": np.frombuffer(b"{}", np.uint8)}
+    )
     with pytest.raises(ValueError, match="payload"):
         ckpt.load_checkpoint(evil)
     # A raw pickle renamed to .npz is refused too.
@@ -139,8 +141,11 @@ def test_npz_members_are_plain_npy(tmp_path):
 
 def test_flatten_unflatten_round_trip_several_components(tmp_path):
     rng = np.random.default_rng(3)
-    strategy = {"strategy": "simple-es", "state": {"mean": rng.normal(size=5), "generation": 4,
-                                                   "best_fitness": -np.inf}, "rng": ckpt.rng_state(rng)}
+    strategy = {
+        "strategy": "simple-es",
+        "state": {"mean": rng.normal(size=5), "generation": 4, "best_fitness": -np.inf},
+        "rng": ckpt.rng_state(rng),
+    }
     normalizer = {"count": 10, "mean": np.zeros(3), "m2": np.ones(3)}
     arrays, scalars = {}, {}
     for prefix, state in (("strategy", strategy), ("obs_norm", normalizer)):
@@ -170,8 +175,9 @@ def test_flatten_rejects_what_it_cannot_store():
     assert type(scalars["x/i"]) is int and type(scalars["x/f"]) is float
 
 
-@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.PCG64DXSM, np.random.Philox,
-                                           np.random.SFC64, np.random.MT19937])
+@pytest.mark.parametrize(
+    "bit_generator", [np.random.PCG64, np.random.PCG64DXSM, np.random.Philox, np.random.SFC64, np.random.MT19937]
+)
 def test_rng_state_continues_identically(bit_generator):
     rng = np.random.Generator(bit_generator(123))
     rng.standard_normal(17)

@@ -1,6 +1,6 @@
 """The evolution engine end to end: configs, evaluation semantics, determinism, kill-and-resume, grid."""
+
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -20,26 +20,24 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
 def small_config(**overrides):
-    options = {"generations": 3, "repeats": 1, "threads": 1,
-               "strategy": {"population": 8}, "task": {"steps": 40}}
+    options = {"generations": 3, "repeats": 1, "threads": 1, "strategy": {"population": 8}, "task": {"steps": 40}}
     for key, value in overrides.items():
         if isinstance(value, dict):
             options.setdefault(key, {}).update(value)
         else:
             options[key] = value
-    return cfg.resolve(task=options.pop("task_id", "Swimmer-v5"), condition=options.pop("condition", "E"),
-                       options=options)
+    return cfg.resolve(
+        task=options.pop("task_id", "Swimmer-v5"), condition=options.pop("condition", "E"), options=options
+    )
 
 
 # -- configs -----------------------------------------------------------------------------------
 def test_presets_resolve_to_the_paper_conditions():
-    expected = {"A": ("none", 1, 1), "B": ("max", 1, 1), "C": ("max", 1, 4), "D": ("max", 10, 1),
-                "E": ("max", 10, 4)}
+    expected = {"A": ("none", 1, 1), "B": ("max", 1, 1), "C": ("max", 1, 4), "D": ("max", 10, 1), "E": ("max", 10, 4)}
     for name, (normalization, window, tau) in expected.items():
         policy = cfg.resolve(task="HalfCheetah-v5", condition=name).policy
         assert (policy.normalization, policy.window, policy.update_every) == (normalization, window, tau)
@@ -52,23 +50,26 @@ def test_presets_resolve_to_the_paper_conditions():
 
 def test_hebb_hz_sets_update_every_from_the_control_rate():
     policy = cfg.PolicyConfig(hebb_hz=5.0)
-    assert cfg.update_every(policy, dt=0.05) == 4          # HalfCheetah: 20 Hz / 5 Hz
+    assert cfg.update_every(policy, dt=0.05) == 4  # HalfCheetah: 20 Hz / 5 Hz
     assert cfg.update_every(cfg.PolicyConfig(hebb_hz=20.0), dt=0.05) == 1
-    assert cfg.update_every(cfg.PolicyConfig(hebb_hz=3.0), dt=0.05) == 6   # floor(6.67)
+    assert cfg.update_every(cfg.PolicyConfig(hebb_hz=3.0), dt=0.05) == 6  # floor(6.67)
     assert cfg.update_every(cfg.PolicyConfig(update_every=7), dt=0.05) == 7
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--set", "policy.windw=3"], "policy.windw"),
-    (["--set", "policy.window=abc"], "policy.window"),
-    (["--set", "policy.window=0"], "policy.window"),
-    (["--condition", "Z"], "condition"),
-    (["--task", "Nope-v1"], "task.id"),
-    (["--strategy", "no-such-es"], "strategy"),
-    (["--set", "task.episode=forever"], "task.episode"),
-    (["--population", "1"], "strategy.population"),
-    (["--set", "policy.init_weight_range=0"], "policy.init_weight_range"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--set", "policy.windw=3"], "policy.windw"),
+        (["--set", "policy.window=abc"], "policy.window"),
+        (["--set", "policy.window=0"], "policy.window"),
+        (["--condition", "Z"], "condition"),
+        (["--task", "Nope-v1"], "task.id"),
+        (["--strategy", "no-such-es"], "strategy"),
+        (["--set", "task.episode=forever"], "task.episode"),
+        (["--population", "1"], "strategy.population"),
+        (["--set", "policy.init_weight_range=0"], "policy.init_weight_range"),
+    ],
+)
 def test_bad_config_is_one_line_and_exit_code_2(args, needle, tmp_path):
     result = run_cli("evolve", "--out", str(tmp_path / "run"), *args, timeout=120)
     assert result.returncode == 2, result.stderr
@@ -108,7 +109,7 @@ def test_stop_and_reset_episode_modes():
         genomes = np.random.default_rng(0).uniform(-1, 1, (8, evaluator.genome_size))
         result = evaluator.evaluate(genomes, 0, RunningNorm(evaluator.obs_dim))
         counts[mode] = result.env_steps
-        assert result.obs_delta[0] == result.env_steps   # one observation per step, before it
+        assert result.obs_delta[0] == result.env_steps  # one observation per step, before it
         evaluator.close()
     assert counts["reset"] == 8 * 150
     assert counts["stop"] < counts["reset"]
@@ -122,7 +123,7 @@ def test_same_seed_same_returns_and_repeats_differ():
     first = evaluator.evaluate(genomes, 3, norm)
     second = evaluator.evaluate(genomes, 3, norm)
     np.testing.assert_array_equal(first.returns, second.returns)
-    assert not np.array_equal(first.returns[:, 0], first.returns[:, 1])   # repeats see other noise
+    assert not np.array_equal(first.returns[:, 0], first.returns[:, 1])  # repeats see other noise
     shard = evaluator.evaluate(genomes, 3, norm)  # the same individuals as their own shard
     evaluator.close()
     part = Evaluator(config, 2, threads=1)
@@ -137,8 +138,8 @@ def test_diverging_individuals_rank_last_without_nan():
     genomes = np.random.default_rng(2).uniform(-1, 1, (4, evaluator.genome_size))
     eta_blocks = [(5 * 8 * 16 - 8 * 16, 5 * 8 * 16), (5 * 8 * 16 + 4 * 32, 5 * 8 * 16 + 5 * 32)]
     for start, stop in eta_blocks:
-        genomes[:, start:stop] = 0.05        # Oja's decay with a small positive rate stays bounded
-        genomes[1, start:stop] = -60.0       # a large negative rate overflows float32
+        genomes[:, start:stop] = 0.05  # Oja's decay with a small positive rate stays bounded
+        genomes[1, start:stop] = -60.0  # a large negative rate overflows float32
     result = evaluator.evaluate(genomes, 0, RunningNorm(evaluator.obs_dim))
     evaluator.close()
     assert result.nonfinite.tolist() == [False, True, False, False]
@@ -153,8 +154,17 @@ def test_run_folder_contents_and_determinism(tmp_path):
     evolve(config, tmp_path / "b")
     log_a, log_b = runs.read_log(tmp_path / "a"), runs.read_log(tmp_path / "b")
     assert len(log_a) == 3
-    for key in ("generation", "best_fitness", "mean_fitness", "median_fitness", "best_so_far",
-                "sigma_mean", "env_steps", "wall_s", "env_steps_per_s"):
+    for key in (
+        "generation",
+        "best_fitness",
+        "mean_fitness",
+        "median_fitness",
+        "best_so_far",
+        "sigma_mean",
+        "env_steps",
+        "wall_s",
+        "env_steps_per_s",
+    ):
         assert key in log_a[0]
     assert comparable_log(log_a) == comparable_log(log_b)
     run = runs.load_run(tmp_path / "a")
@@ -173,13 +183,33 @@ def test_existing_run_folder_needs_resume(tmp_path):
 
 
 def test_sigkill_then_resume_matches_an_uninterrupted_run(tmp_path):
-    args = ["evolve", "--task", "Swimmer-v5", "--condition", "E", "--generations", "8", "--population", "16",
-            "--repeats", "1", "--steps", "150", "--threads", "1", "--quiet"]
+    args = [
+        "evolve",
+        "--task",
+        "Swimmer-v5",
+        "--condition",
+        "E",
+        "--generations",
+        "8",
+        "--population",
+        "16",
+        "--repeats",
+        "1",
+        "--steps",
+        "150",
+        "--threads",
+        "1",
+        "--quiet",
+    ]
     reference = run_cli(*args, "--out", str(tmp_path / "whole"))
     assert reference.returncode == 0, reference.stderr
     killed_dir = tmp_path / "killed"
-    process = subprocess.Popen([sys.executable, "run.py", *args, "--out", str(killed_dir)], cwd=ROOT,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [sys.executable, "run.py", *args, "--out", str(killed_dir)],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 120
     while len(runs.read_log(killed_dir)) < 3 and time.time() < deadline and process.poll() is None:
         time.sleep(0.05)
@@ -190,8 +220,7 @@ def test_sigkill_then_resume_matches_an_uninterrupted_run(tmp_path):
     resumed = run_cli(*args, "--out", str(killed_dir), "--resume")
     assert resumed.returncode == 0, resumed.stderr
     assert comparable_log(runs.read_log(killed_dir)) == comparable_log(runs.read_log(tmp_path / "whole"))
-    np.testing.assert_array_equal(runs.load_run(killed_dir).best_genome,
-                                  runs.load_run(tmp_path / "whole").best_genome)
+    np.testing.assert_array_equal(runs.load_run(killed_dir).best_genome, runs.load_run(tmp_path / "whole").best_genome)
 
 
 def test_resume_may_lengthen_or_shorten_a_run(tmp_path):
@@ -203,7 +232,7 @@ def test_resume_may_lengthen_or_shorten_a_run(tmp_path):
     assert longer["generations"] == 4 and len(runs.read_log(tmp_path / "run")) == 4
     assert runs.read_config(tmp_path / "run").generations == 4
     shorter = evolve(dataclasses.replace(config, generations=3), tmp_path / "run", resume=True)
-    assert shorter["finished"] and len(runs.read_log(tmp_path / "run")) == 4   # nothing is undone
+    assert shorter["finished"] and len(runs.read_log(tmp_path / "run")) == 4  # nothing is undone
     evolve(dataclasses.replace(config, generations=4), tmp_path / "whole")
     assert comparable_log(runs.read_log(tmp_path / "run")) == comparable_log(runs.read_log(tmp_path / "whole"))
 
@@ -219,9 +248,31 @@ def test_swimmer_learns_within_a_few_generations(tmp_path):
 
 def test_tiny_grid_writes_table_and_heatmap(tmp_path):
     out = tmp_path / "grid"
-    result = run_cli("evolve", "--grid", "--task", "Swimmer-v5", "--condition", "E", "--generations", "2",
-                     "--population", "16", "--repeats", "1", "--steps", "30", "--threads", "1",
-                     "--grid-windows", "1,10", "--grid-hz", "5,25", "--out", str(out), "--quiet")
+    result = run_cli(
+        "evolve",
+        "--grid",
+        "--task",
+        "Swimmer-v5",
+        "--condition",
+        "E",
+        "--generations",
+        "2",
+        "--population",
+        "16",
+        "--repeats",
+        "1",
+        "--steps",
+        "30",
+        "--threads",
+        "1",
+        "--grid-windows",
+        "1,10",
+        "--grid-hz",
+        "5,25",
+        "--out",
+        str(out),
+        "--quiet",
+    )
     assert result.returncode == 0, result.stderr
     cells = json.loads((out / "grid.json").read_text())["cells"]
     assert len(cells) == 4 and all((out / c["run_dir"] / "summary.json").exists() for c in cells)
@@ -233,8 +284,10 @@ def test_tiny_grid_writes_table_and_heatmap(tmp_path):
     assert (out / "heatmap.png").read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.parametrize("task,obs,act,static_bias,gru", [
-    ("Swimmer-v5", 8, 2, 805, 782), ("Hopper-v5", 11, 3, 1113, 1137), ("HalfCheetah-v5", 17, 6, 1830, 1893)])
+@pytest.mark.parametrize(
+    "task,obs,act,static_bias,gru",
+    [("Swimmer-v5", 8, 2, 805, 782), ("Hopper-v5", 11, 3, 1113, 1137), ("HalfCheetah-v5", 17, 6, 1830, 1893)],
+)
 def test_baseline_presets_match_the_papers_parameter_counts(task, obs, act, static_bias, gru):
     from engine.policies import genome_size
 

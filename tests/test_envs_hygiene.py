@@ -5,7 +5,6 @@ import warnings
 
 import mujoco
 import numpy as np
-import pytest
 
 import envs
 from envs.base import gymnasium_asset

@@ -53,10 +53,20 @@ def _run_parity(task_id, steps=STEPS, **kwargs):
     "task_id, kwargs",
     [
         ("HalfCheetah-v5", {}),
-        ("HalfCheetah-v5", {"forward_reward_weight": 0.5, "ctrl_cost_weight": 0.3, "reset_noise_scale": 0.2,
-                            "exclude_current_positions_from_observation": False}),
+        (
+            "HalfCheetah-v5",
+            {
+                "forward_reward_weight": 0.5,
+                "ctrl_cost_weight": 0.3,
+                "reset_noise_scale": 0.2,
+                "exclude_current_positions_from_observation": False,
+            },
+        ),
         ("Swimmer-v5", {}),
-        ("Swimmer-v5", {"ctrl_cost_weight": 1e-2, "frame_skip": 2, "exclude_current_positions_from_observation": False}),
+        (
+            "Swimmer-v5",
+            {"ctrl_cost_weight": 1e-2, "frame_skip": 2, "exclude_current_positions_from_observation": False},
+        ),
     ],
 )
 def test_parity_never_terminating(task_id, kwargs):
@@ -68,16 +78,34 @@ def test_parity_never_terminating(task_id, kwargs):
     "task_id, kwargs",
     [
         ("Hopper-v5", {}),
-        ("Hopper-v5", {"healthy_angle_range": (-0.5, 0.5), "healthy_reward": 2.0, "ctrl_cost_weight": 0.01,
-                       "reset_noise_scale": 0.05, "exclude_current_positions_from_observation": False}),
+        (
+            "Hopper-v5",
+            {
+                "healthy_angle_range": (-0.5, 0.5),
+                "healthy_reward": 2.0,
+                "ctrl_cost_weight": 0.01,
+                "reset_noise_scale": 0.05,
+                "exclude_current_positions_from_observation": False,
+            },
+        ),
         ("Walker2d-v5", {}),
         ("Walker2d-v5", {"healthy_z_range": (0.9, 2.0), "forward_reward_weight": 2.0, "frame_skip": 3}),
         ("Ant-v5", {}),
         ("Ant-v5", {"include_cfrc_ext_in_observation": False}),
-        ("Ant-v5", {"include_cfrc_ext_in_observation": False, "contact_cost_weight": 0.0,
-                    "healthy_z_range": (0.3, 0.9)}),
-        ("Ant-v5", {"main_body": "torso", "contact_force_range": (-0.5, 2.0), "ctrl_cost_weight": 0.1,
-                    "healthy_z_range": (0.3, 0.9), "exclude_current_positions_from_observation": False}),
+        (
+            "Ant-v5",
+            {"include_cfrc_ext_in_observation": False, "contact_cost_weight": 0.0, "healthy_z_range": (0.3, 0.9)},
+        ),
+        (
+            "Ant-v5",
+            {
+                "main_body": "torso",
+                "contact_force_range": (-0.5, 2.0),
+                "ctrl_cost_weight": 0.1,
+                "healthy_z_range": (0.3, 0.9),
+                "exclude_current_positions_from_observation": False,
+            },
+        ),
     ],
 )
 def test_parity_terminating(task_id, kwargs):

@@ -160,8 +160,17 @@ def test_info_matches_gymnasium_info():
         pool.step(actions)
         info = pool.info()
         want = env.step(actions[0])[4]
-        for key in ("x_position", "y_position", "distance_from_origin", "x_velocity", "y_velocity",
-                    "reward_forward", "reward_ctrl", "reward_contact", "reward_survive"):
+        for key in (
+            "x_position",
+            "y_position",
+            "distance_from_origin",
+            "x_velocity",
+            "y_velocity",
+            "reward_forward",
+            "reward_ctrl",
+            "reward_contact",
+            "reward_survive",
+        ):
             assert info[key][0] == want[key], key
 
 

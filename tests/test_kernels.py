@@ -1,4 +1,5 @@
 """Taichi kernels against their float64 numpy references, with fresh random inputs every run."""
+
 import numpy as np
 import pytest
 
@@ -12,7 +13,7 @@ NETS = {"two-layer": (5, 4, 3), "three-layer": (6, 5, 4, 2)}
 
 def fresh_rng():
     seed = np.random.SeedSequence().entropy
-    print("random seed", seed)          # shown on failure, so a failing draw can be replayed
+    print("random seed", seed)  # shown on failure, so a failing draw can be replayed
     return np.random.default_rng(seed)
 
 
@@ -32,8 +33,8 @@ def run_pair(net, ref, rng, steps, tol, update_every, eta_scale=1.0):
     genomes = rng.uniform(-1, 1, (net.population, net.genome_size))
     if eta_scale != 1.0:
         start = 0
-        for o, i in net.layer_shapes:   # the fifth (out, in) block of each layer is eta
-            genomes[:, start + 4 * o * i:start + 5 * o * i] *= eta_scale
+        for o, i in net.layer_shapes:  # the fifth (out, in) block of each layer is eta
+            genomes[:, start + 4 * o * i : start + 5 * o * i] *= eta_scale
             start += 5 * o * i
     net.set_genomes(genomes)
     ref.set_genomes(genomes)
@@ -56,11 +57,11 @@ def run_pair(net, ref, rng, steps, tol, update_every, eta_scale=1.0):
 def test_hebbian_matches_reference(normalization, window, net_name, dtype, steps, tol):
     rng = fresh_rng()
     sizes = NETS[net_name]
-    net = kernels.HebbianMLP(sizes, ODD_POPULATION, window=window, normalization=normalization,
-                             clip=0.05, dtype=dtype)
-    for update_every in (1, 3):   # one compiled kernel serves every timescale
-        ref = ReferenceHebbianMLP(sizes, ODD_POPULATION, window=window, update_every=update_every,
-                                  normalization=normalization, clip=0.05)
+    net = kernels.HebbianMLP(sizes, ODD_POPULATION, window=window, normalization=normalization, clip=0.05, dtype=dtype)
+    for update_every in (1, 3):  # one compiled kernel serves every timescale
+        ref = ReferenceHebbianMLP(
+            sizes, ODD_POPULATION, window=window, update_every=update_every, normalization=normalization, clip=0.05
+        )
         # Unbounded rules in float32 are ill-conditioned: weights that grow without limit make
         # every rounding error grow with them, and a chaotic net then amplifies it. Slower rates
         # keep those runs a test of the arithmetic rather than of float32's conditioning.
@@ -80,14 +81,14 @@ def test_constant_eta_rule_matches_reference():
 def test_update_timing_and_moving_average_by_hand():
     """One 1x1 layer, A only: the update uses the mean of the filled slots and runs at t = 0, tau, 2tau."""
     net = kernels.HebbianMLP((1, 1), 1, window=3, update_every=2, normalization="none", dtype="float64")
-    genome = np.array([[1.0, 0.0, 0.0, 0.0, 0.5]])          # A, B, C, D, eta
+    genome = np.array([[1.0, 0.0, 0.0, 0.0, 0.5]])  # A, B, C, D, eta
     net.set_genomes(genome)
     w = 0.05
     net.reset(weights=[np.array([[[w]]])])
     inputs, posts = [0.3, -0.8, 0.6, 0.9, -0.2], []
     for t, x in enumerate(inputs):
         action = net.step(np.array([[x]]))[0, 0]
-        assert action == pytest.approx(np.tanh(w * x), abs=1e-14)   # computed before the update
+        assert action == pytest.approx(np.tanh(w * x), abs=1e-14)  # computed before the update
         posts.append(action)
         if t % 2 == 0:
             recent = slice(max(0, t - 2), t + 1)
@@ -151,11 +152,11 @@ def test_diverging_individuals_are_flagged_and_isolated():
     P = 4
     net = kernels.HebbianMLP((3, 3, 2), P, normalization="oja", dtype="float32")
     genomes = np.zeros((P, net.genome_size), np.float32)
-    eta = net.genome_size // 2 - 9 - 6   # layout check below instead of magic offsets
+    eta = net.genome_size // 2 - 9 - 6  # layout check below instead of magic offsets
     layer0 = 5 * 9
-    genomes[1, 4 * 9:5 * 9] = -50.0                    # layer 0 eta of individual 1
-    genomes[1, layer0 + 4 * 6:layer0 + 5 * 6] = -50.0  # layer 1 eta
-    genomes[1, 3 * 9:4 * 9] = 1.0                      # D keeps post away from 0
+    genomes[1, 4 * 9 : 5 * 9] = -50.0  # layer 0 eta of individual 1
+    genomes[1, layer0 + 4 * 6 : layer0 + 5 * 6] = -50.0  # layer 1 eta
+    genomes[1, 3 * 9 : 4 * 9] = 1.0  # D keeps post away from 0
     net.set_genomes(genomes)
     net.reset(seed=0)
     obs = np.ones((P, 3), np.float32)
@@ -200,8 +201,12 @@ def test_gru_matches_reference():
 
 
 # (obs_dim, act_dim) of the Gymnasium tasks and the paper's parameter counts.
-TASKS = {"Swimmer": (8, 2, 800, 805, 73, 782, 12), "Hopper": (11, 3, 1120, 1113, 74, 1137, 14),
-         "HalfCheetah": (17, 6, 1840, 1830, 76, 1893, 17), "Walker2d": (17, 6, 1840, 1830, 76, 1893, 17)}
+TASKS = {
+    "Swimmer": (8, 2, 800, 805, 73, 782, 12),
+    "Hopper": (11, 3, 1120, 1113, 74, 1137, 14),
+    "HalfCheetah": (17, 6, 1840, 1830, 76, 1893, 17),
+    "Walker2d": (17, 6, 1840, 1830, 76, 1893, 17),
+}
 
 
 @pytest.mark.parametrize("task", list(TASKS))
@@ -219,18 +224,21 @@ def test_taichi_classes_report_the_same_counts():
     assert kernels.GRUPolicy(11, 14, 3, 1).genome_size == 1137
 
 
-@pytest.mark.parametrize("kwargs,field", [
-    (dict(normalization="l2"), "normalization"),
-    (dict(rule="oja"), "rule"),
-    (dict(dtype="float16"), "dtype"),
-    (dict(window=0), "window"),
-    (dict(update_every=0), "update_every"),
-    (dict(sizes=(5,)), "sizes"),
-    (dict(population=0), "population"),
-    (dict(clip=-1.0), "clip"),
-    (dict(init_range=0.0), "init_range"),
-    (dict(init_range=float("nan")), "init_range"),
-])
+@pytest.mark.parametrize(
+    "kwargs,field",
+    [
+        (dict(normalization="l2"), "normalization"),
+        (dict(rule="oja"), "rule"),
+        (dict(dtype="float16"), "dtype"),
+        (dict(window=0), "window"),
+        (dict(update_every=0), "update_every"),
+        (dict(sizes=(5,)), "sizes"),
+        (dict(population=0), "population"),
+        (dict(clip=-1.0), "clip"),
+        (dict(init_range=0.0), "init_range"),
+        (dict(init_range=float("nan")), "init_range"),
+    ],
+)
 def test_bad_arguments_name_the_field(kwargs, field):
     args = dict(sizes=(5, 4, 3), population=3)
     args.update(kwargs)
@@ -277,11 +285,14 @@ def test_init_is_idempotent_and_refuses_conflicting_settings():
         kernels.init(arch="cuda")
 
 
-@pytest.mark.parametrize("make", [
-    lambda P: kernels.HebbianMLP((5, 4, 3), P, window=3, update_every=2),
-    lambda P: kernels.StaticMLP((5, 4, 3), P, bias=True),
-    lambda P: kernels.GRUPolicy(5, 4, 3, P),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda P: kernels.HebbianMLP((5, 4, 3), P, window=3, update_every=2),
+        lambda P: kernels.StaticMLP((5, 4, 3), P, bias=True),
+        lambda P: kernels.GRUPolicy(5, 4, 3, P),
+    ],
+)
 def test_an_individual_computes_the_same_alone_or_in_a_population(make):
     """Bitwise: a shard of one must give what the same individual gives inside a larger population."""
     rng = fresh_rng()

@@ -3,6 +3,7 @@
 The Ray tests share one multi-node cluster on this machine (`ray.cluster_utils.Cluster`: a head
 with no CPUs, so every worker lives on one of two 1-CPU worker nodes) and one local reference run.
 """
+
 import logging
 import subprocess
 import sys
@@ -22,8 +23,14 @@ from engine.normalization import RunningNorm
 ROOT = Path(__file__).resolve().parents[1]
 # Rollouts long enough (a shard takes ~1 s here) that a generation is still running when a test
 # kills a node.
-OPTIONS = {"generations": 3, "repeats": 1, "threads": 1, "strategy": {"population": 8},
-           "task": {"steps": 2000}, "backend": {"shards": 2}}
+OPTIONS = {
+    "generations": 3,
+    "repeats": 1,
+    "threads": 1,
+    "strategy": {"population": 8},
+    "task": {"steps": 2000},
+    "backend": {"shards": 2},
+}
 
 
 def run_config(**options):
@@ -32,8 +39,9 @@ def run_config(**options):
 
 
 def run_cli(*args, timeout=120, **kwargs):
-    return subprocess.run([sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, **kwargs)
+    return subprocess.run(
+        [sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout, **kwargs
+    )
 
 
 def one_line(stderr: str) -> str:
@@ -69,9 +77,11 @@ def test_local_shards_give_the_same_rollouts(tmp_path):
 
 
 def test_backend_ray_without_ray_says_how_to_install(tmp_path):
-    code = ("import runpy, sys; sys.modules['ray'] = None; "
-            f"sys.argv = ['run.py', 'evolve', '--backend', 'ray', '--out', {str(tmp_path / 'r')!r}]; "
-            "runpy.run_path('run.py', run_name='__main__')")
+    code = (
+        "import runpy, sys; sys.modules['ray'] = None; "
+        f"sys.argv = ['run.py', 'evolve', '--backend', 'ray', '--out', {str(tmp_path / 'r')!r}]; "
+        "runpy.run_path('run.py', run_name='__main__')"
+    )
     result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
     assert 'pip install -e ".[ray]"' in one_line(result.stderr)
@@ -101,8 +111,9 @@ def cluster():
 
     # Quick node-death detection: the GCS health-checks raylets every 0.5 s.
     system = {"health_check_period_ms": 500, "health_check_failure_threshold": 3}
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "include_dashboard": False,
-                                                            "_system_config": system})
+    cluster = Cluster(
+        initialize_head=True, head_node_args={"num_cpus": 0, "include_dashboard": False, "_system_config": system}
+    )
     try:
         for _ in range(2):
             cluster.add_node(num_cpus=1)
@@ -171,10 +182,41 @@ def test_no_worker_left_stops_with_one_line_and_a_resumable_checkpoint(cluster, 
     """Through run.py: the last worker node dies; the run stops, then resumes (here locally)."""
     out = tmp_path / "ray"
     process = subprocess.Popen(
-        [sys.executable, "run.py", "evolve", "--task", "Swimmer-v5", "--condition", "E", "--generations", "3",
-         "--repeats", "1", "--threads", "1", "--population", "8", "--steps", "2000", "--set", "backend.shards=2",
-         "--backend", "ray", "--ray-address", cluster.address, "--workers", "1", "--out", str(out), "--quiet"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "run.py",
+            "evolve",
+            "--task",
+            "Swimmer-v5",
+            "--condition",
+            "E",
+            "--generations",
+            "3",
+            "--repeats",
+            "1",
+            "--threads",
+            "1",
+            "--population",
+            "8",
+            "--steps",
+            "2000",
+            "--set",
+            "backend.shards=2",
+            "--backend",
+            "ray",
+            "--ray-address",
+            cluster.address,
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 120
         while not runs.read_log(out) and process.poll() is None and time.monotonic() < deadline:

@@ -53,7 +53,7 @@ def test_improves_sphere(name, kwargs):
         optimum = shifted_optimum(seed, dims, 0.5, 2.0)
         strategy = make(name, dims, 32, seed, **kwargs)
         initial_error = -sphere(strategy.mean, optimum)[0]
-        run(strategy, lambda x: sphere(x, optimum), 40)
+        run(strategy, lambda x, optimum=optimum: sphere(x, optimum), 40)
         final_error = -sphere(strategy.mean, optimum)[0]
         assert final_error < 0.1 * initial_error, (seed, initial_error, final_error)
 
@@ -71,7 +71,7 @@ def test_improves_shifted_rastrigin(name, kwargs):
         optimum = shifted_optimum(seed, dims, 0.0, 3.0)
         strategy = make(name, dims, 32, seed, **kwargs)
         initial_error = -rastrigin(strategy.mean, optimum)[0]
-        last_fitness = run(strategy, lambda x: rastrigin(x, optimum), 50)
+        last_fitness = run(strategy, lambda x, optimum=optimum: rastrigin(x, optimum), 50)
         ratios.append(-last_fitness.max() / initial_error)
         assert -strategy.best_fitness < initial_error
     assert np.mean(ratios) < 0.75, ratios

@@ -100,7 +100,10 @@ def test_pendulum_is_hit():
 
 def test_pendulum_cheetah_observation_is_half_cheetahs():
     seeds = [3, 4]
-    with envs.make_pool("HalfCheetah-v5", 2, threads=1) as a, envs.make_pool("han/PendulumCheetah-v0", 2, threads=1) as b:
+    with (
+        envs.make_pool("HalfCheetah-v5", 2, threads=1) as a,
+        envs.make_pool("han/PendulumCheetah-v0", 2, threads=1) as b,
+    ):
         np.testing.assert_array_equal(a.reset(seeds), b.reset(seeds))
         np.testing.assert_array_equal(a.models[0].body_mass, b.models[0].body_mass[: a.models[0].nbody])
         rng = np.random.default_rng(0)
@@ -261,7 +264,7 @@ def test_go1_reward_and_fall():
 def test_go1_episode_stats_reported_at_episode_end():
     vec = envs.make_vec("han/Go1Walk-v0", 2, threads=1, max_episode_steps=20)
     vec.reset(seed=5)
-    for step in range(20):
+    for _ in range(20):
         _, _, terminated, truncated, info = vec.step(np.zeros((2, 12), np.float32))
     assert truncated.all() and not terminated.any()
     assert info["episode_steps"].tolist() == [20, 20]

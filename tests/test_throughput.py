@@ -1,6 +1,7 @@
 """The throughput work: `run.py bench` end to end (tiny, no timing assertions), the lane-split
 evaluator against a plain rollout loop, thread-count independence, the vectorized seeds and the
 per-simulation observation statistics."""
+
 import json
 import subprocess
 import sys
@@ -20,18 +21,46 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_bench_command_writes_the_report_as_json(tmp_path):
     path = tmp_path / "report.json"
-    out = subprocess.run([sys.executable, "run.py", "bench", "--populations", "4,6", "--threads", "1,2",
-                          "--steps", "4", "--slow-steps", "3", "--repeats", "1", "--slow-max-population", "4",
-                          "--no-startup", "--json", str(path)], cwd=ROOT, capture_output=True, text=True,
-                         timeout=600)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "run.py",
+            "bench",
+            "--populations",
+            "4,6",
+            "--threads",
+            "1,2",
+            "--steps",
+            "4",
+            "--slow-steps",
+            "3",
+            "--repeats",
+            "1",
+            "--slow-max-population",
+            "4",
+            "--no-startup",
+            "--json",
+            str(path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr
     assert "b/a" in out.stdout and "command: python run.py bench" in out.stdout
     report = json.loads(path.read_text())
     rows = report["rows"]
     assert [(row["P"], row["threads"]) for row in rows] == [(4, 1), (4, 2), (6, 1), (6, 2)]
     for row in rows:
-        for key in ("physics", "physics_same_actions", "engine", "b_over_a", "b_over_a_same",
-                    "engine_us_per_individual_step"):
+        for key in (
+            "physics",
+            "physics_same_actions",
+            "engine",
+            "b_over_a",
+            "b_over_a_same",
+            "engine_us_per_individual_step",
+        ):
             assert isinstance(row[key], float) and row[key] > 0, (key, row)
         slow = row["P"] <= 4
         for key in ("reference", "older", "b_over_c", "b_over_d"):
@@ -48,26 +77,35 @@ def test_bench_command_writes_the_report_as_json(tmp_path):
 
 
 def test_bench_kernels_still_runs():
-    out = subprocess.run([sys.executable, "run.py", "bench", "kernels", "--populations", "4", "--steps", "2",
-                          "--repeats", "1"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "run.py", "bench", "kernels", "--populations", "4", "--steps", "2", "--repeats", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr
     assert "ratio" in out.stdout
 
 
 def test_bench_bad_threads_is_one_line_error():
-    out = subprocess.run([sys.executable, "run.py", "bench", "--threads", "0"], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "run.py", "bench", "--threads", "0"], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 2
     assert out.stderr.strip().startswith("error: --threads") and "Traceback" not in out.stderr
 
 
-@pytest.mark.parametrize("run_seed,generation,repeats", [(0, 0, 1), (7, None, 3), (2**40 + 5, 12, 2),
-                                                        (123456789, 999, 4)])
+@pytest.mark.parametrize(
+    "run_seed,generation,repeats", [(0, 0, 1), (7, None, 3), (2**40 + 5, 12, 2), (123456789, 999, 4)]
+)
 def test_rollout_seeds_equal_seed_sequence(run_seed, generation, repeats):
     individuals = np.array([0, 1, 2, 5, 17, 1000, 2**31, 2**32 - 1])
     head = [run_seed, 1] + ([] if generation is None else [generation + 1])
-    expected = np.array([np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0]
-                         for i in individuals for r in range(repeats)], dtype=np.uint32)
+    expected = np.array(
+        [np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0] for i in individuals for r in range(repeats)],
+        dtype=np.uint32,
+    )
     np.testing.assert_array_equal(rollout_seeds(run_seed, generation, individuals, repeats, 1), expected)
 
 
@@ -76,8 +114,9 @@ def plain_rollouts(config, genomes, generation, obs_norm):
     policy, RunningNorm.update every step (the engine's loop before the lane split)."""
     repeats, n = config.repeats, len(genomes)
     pool = envs.make_pool(config.task.id, n * repeats, threads=1, **config.task.kwargs)
-    policy = build_policy(config.policy, pool.obs_dim, pool.act_dim, n * repeats,
-                          update_every=cfg.update_every(config.policy, pool.dt))
+    policy = build_policy(
+        config.policy, pool.obs_dim, pool.act_dim, n * repeats, update_every=cfg.update_every(config.policy, pool.dt)
+    )
     weight_generation = generation if config.init_weights == "per-rollout" else None
     policy.set_genomes(np.repeat(genomes, repeats, axis=0))
     policy.reset(seed=rollout_seeds(config.seed, weight_generation, np.arange(n), repeats, 1))
@@ -107,24 +146,28 @@ def plain_rollouts(config, genomes, generation, obs_norm):
     return returns.reshape(n, repeats), state
 
 
-@pytest.mark.parametrize("task_id,episode,repeats,steps", [("HalfCheetah-v5", "stop", 2, 60),
-                                                           ("Hopper-v5", "stop", 1, 120),
-                                                           ("Hopper-v5", "reset", 1, 120)])
+@pytest.mark.parametrize(
+    "task_id,episode,repeats,steps",
+    [("HalfCheetah-v5", "stop", 2, 60), ("Hopper-v5", "stop", 1, 120), ("Hopper-v5", "reset", 1, 120)],
+)
 def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repeats, steps):
-    config = cfg.resolve(task=task_id, condition="E",
-                         options={"repeats": repeats, "threads": 1, "task": {"steps": steps, "episode": episode}})
+    config = cfg.resolve(
+        task=task_id,
+        condition="E",
+        options={"repeats": repeats, "threads": 1, "task": {"steps": steps, "episode": episode}},
+    )
     n, genomes, results = 7, None, {}
     for threads in (1, 2, 3):
         evaluator = Evaluator(config, n, threads=threads)
         if genomes is None:
             genomes = np.random.default_rng(3).uniform(-1, 1, (n, evaluator.genome_size))
         norm = RunningNorm(evaluator.obs_dim)
-        norm.merge(*evaluator.evaluate(genomes, 0, norm).obs_delta)   # a non-trivial normalizer
+        norm.merge(*evaluator.evaluate(genomes, 0, norm).obs_delta)  # a non-trivial normalizer
         results[threads] = (evaluator.evaluate(genomes, 4, norm), norm)
         assert len(evaluator.lanes) == threads
         evaluator.close()
     first, norm = results[1]
-    for threads in (2, 3):   # bit-identical at any thread count, observation statistics included
+    for threads in (2, 3):  # bit-identical at any thread count, observation statistics included
         other = results[threads][0]
         np.testing.assert_array_equal(other.returns, first.returns)
         np.testing.assert_array_equal(other.fitness, first.fitness)
@@ -132,7 +175,7 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
         np.testing.assert_array_equal(other.obs_delta[1], first.obs_delta[1])
         np.testing.assert_array_equal(other.obs_delta[2], first.obs_delta[2])
     returns, state = plain_rollouts(config, genomes, 4, norm)
-    np.testing.assert_array_equal(first.returns, returns)                 # bit for bit
+    np.testing.assert_array_equal(first.returns, returns)  # bit for bit
     assert first.obs_delta[0] == state["count"] == first.env_steps
     np.testing.assert_allclose(first.obs_delta[1], state["mean"], rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(first.obs_delta[2], state["m2"], rtol=1e-11)
@@ -141,7 +184,7 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
 def test_obs_accumulator_matches_batch_statistics_and_drops_nonfinite_rows():
     rng = np.random.default_rng(5)
     n, dim, steps = 6, 4, 50
-    data = rng.normal(3.0, 0.01, (steps, n, dim)) + rng.normal(0, 100, (1, n, dim))   # large offsets
+    data = rng.normal(3.0, 0.01, (steps, n, dim)) + rng.normal(0, 100, (1, n, dim))  # large offsets
     data[7, 2, 1] = np.nan
     data[9, 4, 3] = np.inf
     live_mask = np.ones((steps, n), bool)
@@ -161,11 +204,12 @@ def test_obs_accumulator_matches_batch_statistics_and_drops_nonfinite_rows():
     # split into two lanes, the same numbers bit for bit
     lanes = [_ObsAccumulator(3, dim), _ObsAccumulator(3, dim)]
     for k, lane in enumerate(lanes):
-        lane.start(data[0, 3 * k:3 * k + 3])
+        lane.start(data[0, 3 * k : 3 * k + 3])
         for t in range(steps):
-            mask = live_mask[t, 3 * k:3 * k + 3]
-            lane.add(data[t, 3 * k:3 * k + 3]) if mask.all() else lane.add_live(data[t, 3 * k:3 * k + 3],
-                                                                                  np.flatnonzero(mask))
+            mask = live_mask[t, 3 * k : 3 * k + 3]
+            lane.add(data[t, 3 * k : 3 * k + 3]) if mask.all() else lane.add_live(
+                data[t, 3 * k : 3 * k + 3], np.flatnonzero(mask)
+            )
     split = _ObsAccumulator.finish(lanes, dim)
     assert split[0] == count
     np.testing.assert_array_equal(split[1], mean)
@@ -182,7 +226,7 @@ def test_physics_counters_are_mujocos_own():
     try:
         counts = count_physics(physics)
         pool = physics.split.pools[0]
-        pool.reset(np.arange(3) + 5)       # the state count_physics started from
+        pool.reset(np.arange(3) + 5)  # the state count_physics started from
         qpos, qvel = pool.sims.qpos.copy(), pool.sims.qvel.copy()
         model = pool.models[0]
         sums = dict(ncon=0.0, nefc=0.0, solver_niter=0.0)
@@ -200,4 +244,4 @@ def test_physics_counters_are_mujocos_own():
         physics.close()
     for name, total in sums.items():
         assert counts[name] == pytest.approx(total / 90), name
-    assert counts["ncon"] > 0     # the cheetah touches the floor
+    assert counts["ncon"] > 0  # the cheetah touches the floor

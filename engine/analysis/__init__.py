@@ -9,15 +9,46 @@ Pure functions on arrays (tested on synthetic signals):
 - `figures` (matplotlib, Agg canvas) and `report` (atomic JSON, index.html);
 - `workflows`: the commands of `engine.cli.analysis` as functions (deploy, compute, draw, write).
 """
-from .dynamics import (DEFAULT_RHO, GO1_RHO, convergence_ratio, convergence_verdict, distance_to, layer_slices,
-                       pca_embedding, pick_weights, self_distance, shared_pca, snapshot_indices, total_plasticity)
+
+from .dynamics import (
+    DEFAULT_RHO,
+    GO1_RHO,
+    convergence_ratio,
+    convergence_verdict,
+    distance_to,
+    layer_slices,
+    pca_embedding,
+    pick_weights,
+    self_distance,
+    shared_pca,
+    snapshot_indices,
+    total_plasticity,
+)
 from .experiments import collision_analysis, freeze_effect, mean_ci, moving_average, phase_summary
 from .report import write_index, write_json
 from .spectra import dominant_frequencies, dominant_frequency, spectrum
 
 __all__ = [
-    "DEFAULT_RHO", "GO1_RHO", "convergence_ratio", "convergence_verdict", "distance_to", "layer_slices",
-    "pca_embedding", "pick_weights", "self_distance", "shared_pca", "snapshot_indices", "total_plasticity",
-    "collision_analysis", "freeze_effect", "mean_ci", "moving_average", "phase_summary", "write_index",
-    "write_json", "dominant_frequencies", "dominant_frequency", "spectrum",
+    "DEFAULT_RHO",
+    "GO1_RHO",
+    "convergence_ratio",
+    "convergence_verdict",
+    "distance_to",
+    "layer_slices",
+    "pca_embedding",
+    "pick_weights",
+    "self_distance",
+    "shared_pca",
+    "snapshot_indices",
+    "total_plasticity",
+    "collision_analysis",
+    "freeze_effect",
+    "mean_ci",
+    "moving_average",
+    "phase_summary",
+    "write_index",
+    "write_json",
+    "dominant_frequencies",
+    "dominant_frequency",
+    "spectrum",
 ]

@@ -4,6 +4,7 @@ Every function takes plain arrays: a weight trajectory is (T + 1, num_weights) (
 step, flattened layer after layer, each (out, in) row-major, as `engine.deploy.Trajectory.weights`
 stores it) together with the layers' shapes ((out, in), ...).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -57,8 +58,9 @@ def total_plasticity(weights, layer_shapes=()) -> np.ndarray:
     return _layer_norms(np.diff(weights.astype(np.float64), axis=-2), slices)
 
 
-def convergence_verdict(dW, rho: float = DEFAULT_RHO, early_fraction: float = EARLY_FRACTION,
-                        update_every: int = 1) -> dict:
+def convergence_verdict(
+    dW, rho: float = DEFAULT_RHO, early_fraction: float = EARLY_FRACTION, update_every: int = 1
+) -> dict:
     """The paper's fixed-point criterion on one total-plasticity series dW (T,).
 
     Only the steps that can change the weights count: with tau = update_every the update of step t
@@ -126,8 +128,12 @@ def shared_pca(trajectories, n_components: int = 2) -> dict:
         embeddings.append(e)
     ratio = np.zeros(n_components)
     ratio[:k] = pca.explained_variance_ratio_
-    return {"embeddings": embeddings, "embedding": embeddings[0], "explained_variance_ratio": ratio,
-            "components": pca.components_}
+    return {
+        "embeddings": embeddings,
+        "embedding": embeddings[0],
+        "explained_variance_ratio": ratio,
+        "components": pca.components_,
+    }
 
 
 def snapshot_indices(num_snapshots: int, max_snapshots: int = 250) -> np.ndarray:

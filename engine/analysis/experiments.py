@@ -1,4 +1,5 @@
 """Numbers of the deployment experiments: freeze, collision and recovery, switching, confidence intervals."""
+
 from __future__ import annotations
 
 import math
@@ -29,20 +30,33 @@ def freeze_effect(rewards, freeze_at: int, control=None, window: int | None = No
         raise ValueError(f"freeze_at must be inside the rollout (0 < freeze_at < {T}); got {freeze_at}")
     w = max(1, min(f, T - f) if window is None else int(window))
     w = min(w, f, T - f)
-    out = {"freeze_step": f, "window_steps": int(w),
-           "reward_before": float(r[f - w:f].mean()), "reward_after": float(r[f:f + w].mean())}
+    out = {
+        "freeze_step": f,
+        "window_steps": int(w),
+        "reward_before": float(r[f - w : f].mean()),
+        "reward_after": float(r[f : f + w].mean()),
+    }
     out["change"] = out["reward_after"] - out["reward_before"]
     if control is not None:
         c = np.asarray(control, np.float64)
-        out["control_before"] = float(c[f - w:f].mean())
-        out["control_after"] = float(c[f:f + w].mean())
+        out["control_before"] = float(c[f - w : f].mean())
+        out["control_after"] = float(c[f : f + w].mean())
         out["after_vs_control"] = out["reward_after"] - out["control_after"]
     return out
 
 
-def collision_analysis(contact, rewards, dt: float, weights=None, layer_shapes=(), update_every: int = 1,
-                       baseline_seconds: float = 2.0, smooth_seconds: float = 1.0,
-                       recovery_fraction: float = 0.9, return_factor: float = 3.0) -> dict:
+def collision_analysis(
+    contact,
+    rewards,
+    dt: float,
+    weights=None,
+    layer_shapes=(),
+    update_every: int = 1,
+    baseline_seconds: float = 2.0,
+    smooth_seconds: float = 1.0,
+    recovery_fraction: float = 0.9,
+    return_factor: float = 3.0,
+) -> dict:
     """Collision time, reward drop, recovery time and whether the weights come back.
 
     contact (T,) bool per step (the pendulum touches the cheetah at the end of step t), rewards (T,),
@@ -71,14 +85,20 @@ def collision_analysis(contact, rewards, dt: float, weights=None, layer_shapes=(
     smooth = moving_average(r, S)
     after = smooth[c:]
     trough = c + int(np.argmin(after))
-    out.update({
-        "collision_step": c, "collision_time_s": float((c + 1) * dt),
-        "contact_steps": int(contact.sum()), "last_contact_step": int(len(contact) - 1 - np.argmax(contact[::-1])),
-        "baseline_window_steps": int(c - lo), "baseline_reward": baseline,
-        "min_smoothed_reward": float(after.min()), "min_step_reward": float(r[c:].min()),
-        "reward_drop": float(baseline - after.min()) if math.isfinite(baseline) else float("nan"),
-        "trough_time_s": float((trough + 1) * dt),
-    })
+    out.update(
+        {
+            "collision_step": c,
+            "collision_time_s": float((c + 1) * dt),
+            "contact_steps": int(contact.sum()),
+            "last_contact_step": int(len(contact) - 1 - np.argmax(contact[::-1])),
+            "baseline_window_steps": int(c - lo),
+            "baseline_reward": baseline,
+            "min_smoothed_reward": float(after.min()),
+            "min_step_reward": float(r[c:].min()),
+            "reward_drop": float(baseline - after.min()) if math.isfinite(baseline) else float("nan"),
+            "trough_time_s": float((trough + 1) * dt),
+        }
+    )
     recovered = None
     if math.isfinite(baseline):
         threshold = baseline - (1.0 - recovery_fraction) * abs(baseline)
@@ -109,21 +129,23 @@ def collision_analysis(contact, rewards, dt: float, weights=None, layer_shapes=(
             k = len(pre_idx)
             within_before = float(D[:k, :k][np.triu_indices(k, 1)].mean())
             between = float(D[:k, k:].mean())
-        out.update({
-            "typical_step_distance": typical,
-            "max_excursion": float(d[c:].max()),
-            "max_excursion_time_s": float((c + int(np.argmax(d[c:]))) * dt),
-            "end_distance": float(d[-1]),
-            "return_distance": return_distance,
-            "return_ratio": float(return_distance / floor),
-            "return_factor": float(return_factor),
-            "weights_return": bool(return_distance <= return_factor * floor),
-            "distance_before_after": between,
-            "distance_within_before": within_before,
-            "plasticity_before": float(dW[lo:c].mean()) if c > lo else float("nan"),
-            "plasticity_after_collision_peak": float(dW[c:].max()),
-            "plasticity_final": float(dW[late_lo - 1:].mean()) if late_lo - 1 < len(dW) else float("nan"),
-        })
+        out.update(
+            {
+                "typical_step_distance": typical,
+                "max_excursion": float(d[c:].max()),
+                "max_excursion_time_s": float((c + int(np.argmax(d[c:]))) * dt),
+                "end_distance": float(d[-1]),
+                "return_distance": return_distance,
+                "return_ratio": float(return_distance / floor),
+                "return_factor": float(return_factor),
+                "weights_return": bool(return_distance <= return_factor * floor),
+                "distance_before_after": between,
+                "distance_within_before": within_before,
+                "plasticity_before": float(dW[lo:c].mean()) if c > lo else float("nan"),
+                "plasticity_after_collision_peak": float(dW[c:].max()),
+                "plasticity_final": float(dW[late_lo - 1 :].mean()) if late_lo - 1 < len(dW) else float("nan"),
+            }
+        )
     return out
 
 
@@ -133,7 +155,13 @@ def mean_ci(values, level: float = 0.95) -> dict:
     x = x[np.isfinite(x)]
     n = len(x)
     if n == 0:
-        return {"n": 0, "mean": float("nan"), "ci_low": float("nan"), "ci_high": float("nan"), "half_width": float("nan")}
+        return {
+            "n": 0,
+            "mean": float("nan"),
+            "ci_low": float("nan"),
+            "ci_high": float("nan"),
+            "half_width": float("nan"),
+        }
     mean = float(x.mean())
     if n == 1:
         half = float("nan")
@@ -141,8 +169,15 @@ def mean_ci(values, level: float = 0.95) -> dict:
         from scipy import stats
 
         half = float(stats.t.ppf(0.5 + level / 2, n - 1) * x.std(ddof=1) / math.sqrt(n))
-    return {"n": int(n), "mean": mean, "std": float(x.std(ddof=1)) if n > 1 else 0.0,
-            "ci_low": mean - half, "ci_high": mean + half, "half_width": half, "level": level}
+    return {
+        "n": int(n),
+        "mean": mean,
+        "std": float(x.std(ddof=1)) if n > 1 else 0.0,
+        "ci_low": mean - half,
+        "ci_high": mean + half,
+        "half_width": half,
+        "level": level,
+    }
 
 
 def phase_summary(values, boundaries, dt: float, settle_fraction: float = 0.5) -> list[dict]:
@@ -153,7 +188,13 @@ def phase_summary(values, boundaries, dt: float, settle_fraction: float = 0.5) -
     out = []
     for a, b in zip(edges[:-1], edges[1:]):
         seg = x[a:b]
-        settled = seg[int(len(seg) * (1 - settle_fraction)):] if len(seg) else seg
-        out.append({"start_s": a * dt, "end_s": b * dt, "mean": float(np.nanmean(seg)) if len(seg) else float("nan"),
-                    "settled_mean": float(np.nanmean(settled)) if len(settled) else float("nan")})
+        settled = seg[int(len(seg) * (1 - settle_fraction)) :] if len(seg) else seg
+        out.append(
+            {
+                "start_s": a * dt,
+                "end_s": b * dt,
+                "mean": float(np.nanmean(seg)) if len(seg) else float("nan"),
+                "settled_mean": float(np.nanmean(settled)) if len(settled) else float("nan"),
+            }
+        )
     return out

@@ -1,16 +1,29 @@
 """Figures of the analyses, drawn on matplotlib `Figure` objects with the Agg canvas (no pyplot, no display)."""
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 __all__ = [
-    "save", "weights_over_time", "plasticity", "pca_trajectory", "spectra", "freeze", "self_distance",
-    "sensitivity", "convergence", "perturbation", "switching", "grid_heatmaps", "morph_bars", "gait_scatter",
+    "save",
+    "weights_over_time",
+    "plasticity",
+    "pca_trajectory",
+    "spectra",
+    "freeze",
+    "self_distance",
+    "sensitivity",
+    "convergence",
+    "perturbation",
+    "switching",
+    "grid_heatmaps",
+    "morph_bars",
+    "gait_scatter",
 ]
 
 DPI = 110
@@ -74,8 +87,9 @@ def plasticity(times, dW, marks=(), title="Total plasticity", log=False, mark_la
     return fig
 
 
-def pca_trajectory(embedding, times, title="PCA of the weights", colors=None, color_label="time (s)",
-                   labels=None, explained=None) -> Figure:
+def pca_trajectory(
+    embedding, times, title="PCA of the weights", colors=None, color_label="time (s)", labels=None, explained=None
+) -> Figure:
     """2-D trajectory; coloured by time, or by integer phase `colors` with `labels`."""
     fig, ax = _figure(5.5, 4.5)
     ax = ax[0, 0]
@@ -164,8 +178,7 @@ def sensitivity(times, trajectories, weight_indices, embeddings, seeds, explaine
     for s, (w, seed) in enumerate(zip(trajectories, seeds)):
         color = f"C{s % 10}"
         for j, idx in enumerate(weight_indices):
-            ax.plot(times, w[:, idx], color=color, ls=styles[j % 3], lw=1,
-                    label=f"W0 seed {seed}" if j == 0 else None)
+            ax.plot(times, w[:, idx], color=color, ls=styles[j % 3], lw=1, label=f"W0 seed {seed}" if j == 0 else None)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("weight (" + ", ".join(f"w[{i}]" for i in weight_indices) + ")")
     ax.legend(fontsize=7)
@@ -203,8 +216,18 @@ def convergence(ratios, rho, member_fractions, member_labels) -> Figure:
     return fig
 
 
-def perturbation(times, rewards, smoothed, dW, collision_time, contact_times=(), recovery_time=None,
-                 distance=None, weight_times=None, every: int = 1) -> Figure:
+def perturbation(
+    times,
+    rewards,
+    smoothed,
+    dW,
+    collision_time,
+    contact_times=(),
+    recovery_time=None,
+    distance=None,
+    weight_times=None,
+    every: int = 1,
+) -> Figure:
     rows = 3 if distance is not None else 2
     fig, axes = _figure(9, 2.6 * rows, nrows=rows, sharex=True)
     ax = axes[0, 0]
@@ -262,14 +285,23 @@ def label_cells(ax, image, data) -> None:
                 continue
             r, g, b, _ = image.cmap(image.norm(value))
             color = "k" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "w"
-            ax.text(j, i, f"{value:.2f}" if abs(value) < 100 else f"{value:.0f}", ha="center", va="center",
-                    color=color, fontsize=8)
+            ax.text(
+                j,
+                i,
+                f"{value:.2f}" if abs(value) < 100 else f"{value:.0f}",
+                ha="center",
+                va="center",
+                color=color,
+                fontsize=8,
+            )
 
 
 def grid_heatmaps(windows, hzs, ratio, fitness) -> Figure:
     fig, axes = _figure(11, 4.2, ncols=2)
-    for ax, data, title, cmap in ((axes[0, 0], ratio, "Fraction converging (fixed point)", "viridis"),
-                                  (axes[0, 1], fitness, "Fitness (mean over seeds)", "magma")):
+    for ax, data, title, cmap in (
+        (axes[0, 0], ratio, "Fraction converging (fixed point)", "viridis"),
+        (axes[0, 1], fitness, "Fitness (mean over seeds)", "magma"),
+    ):
         im = ax.imshow(data, origin="lower", cmap=cmap, aspect="auto")
         fig.colorbar(im, ax=ax)
         ax.set_xticks(range(len(hzs)), [f"{h:g}" for h in hzs])

@@ -7,6 +7,7 @@ prints "ready" (or exits with code 3: no usable GL context, and the parent tries
 before it spends time on the deployment), reads one JSON line {"job": "job.npz", "out": "x.gif",
 "fps": 20} from stdin, and prints JSON {"frames": n} as its last line.
 """
+
 from __future__ import annotations
 
 import json

@@ -1,4 +1,5 @@
 """Output files of the analyses: JSON written atomically, figures saved with the Agg backend, index.html."""
+
 from __future__ import annotations
 
 import html
@@ -6,8 +7,9 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -88,14 +90,21 @@ def _table(rows: Sequence[Sequence[Any]], header: Sequence[str] | None = None) -
     return "\n".join(out)
 
 
-def write_index(folder: Path | str, title: str, figures: Sequence[tuple[str, str]], summary: dict,
-                tables: Sequence[tuple[str, Sequence[str], Sequence[Sequence[Any]]]] = (),
-                notes: Sequence[str] = ()) -> Path:
+def write_index(
+    folder: Path | str,
+    title: str,
+    figures: Sequence[tuple[str, str]],
+    summary: dict,
+    tables: Sequence[tuple[str, Sequence[str], Sequence[Sequence[Any]]]] = (),
+    notes: Sequence[str] = (),
+) -> Path:
     """index.html in folder: figures (file name, caption), extra tables (title, header, rows), and
     every number of `summary` as a key/value table."""
     folder = Path(folder)
     parts = [
-        "<!DOCTYPE html>", "<html><head><meta charset='utf-8'>", f"<title>{html.escape(title)}</title>",
+        "<!DOCTYPE html>",
+        "<html><head><meta charset='utf-8'>",
+        f"<title>{html.escape(title)}</title>",
         "<style>body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}"
         "img{max-width:100%;border:1px solid #ddd}table{border-collapse:collapse;margin:0.5em 0 1.5em}"
         "td,th{border:1px solid #ccc;padding:2px 8px;font-size:13px;text-align:left}"
@@ -105,8 +114,10 @@ def write_index(folder: Path | str, title: str, figures: Sequence[tuple[str, str
     for note in notes:
         parts.append(f"<p>{html.escape(note)}</p>")
     for name, caption in figures:
-        parts.append(f"<figure><img src='{html.escape(name)}' alt='{html.escape(caption)}'>"
-                     f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+        parts.append(
+            f"<figure><img src='{html.escape(name)}' alt='{html.escape(caption)}'>"
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+        )
     for table_title, header, rows in tables:
         parts.append(f"<h2>{html.escape(table_title)}</h2>")
         parts.append(_table(rows, header))

@@ -1,4 +1,5 @@
 """Fourier spectra of actions and weights, and their dominant non-zero frequencies."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -4,17 +4,17 @@
 Both split the population into `config.backend.shards` shards and combine them the same way, so
 the same config and seed give the same log on either backend (timing fields aside).
 """
+
 from engine.backends.base import Backend, BackendError, NoWorkersLeft, combine, shard_ranges
 from engine.backends.local import LocalBackend
 
-__all__ = ["Backend", "BackendError", "NoWorkersLeft", "LocalBackend", "RayBackend", "combine", "shard_ranges",
-           "make"]
+__all__ = ["Backend", "BackendError", "NoWorkersLeft", "LocalBackend", "RayBackend", "combine", "shard_ranges", "make"]
 
 NAMES = ("local", "ray")
 
 
 def __getattr__(name):
-    if name == "RayBackend":      # importing the module does not import Ray; connecting does
+    if name == "RayBackend":  # importing the module does not import Ray; connecting does
         from engine.backends.ray_backend import RayBackend
 
         return RayBackend

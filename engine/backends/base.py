@@ -8,6 +8,7 @@ Chan's formula in shard order. The merged statistics do depend on the shard layo
 addition is not associative), which is why the layout is part of the config and not of the
 backend: the same config gives the same numbers on any backend and any number of workers.
 """
+
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
@@ -45,14 +46,16 @@ def combine(parts: list[EvalResult], obs_dim: int) -> EvalResult:
     if len(parts) == 1:
         return parts[0]
     merged = RunningNorm(obs_dim)
-    for part in parts:                       # shard order: deterministic
+    for part in parts:  # shard order: deterministic
         merged.merge(*part.obs_delta)
     state = merged.state_dict()
-    return EvalResult(returns=np.concatenate([p.returns for p in parts]),
-                      fitness=np.concatenate([p.fitness for p in parts]),
-                      nonfinite=np.concatenate([p.nonfinite for p in parts]),
-                      obs_delta=(int(state["count"]), state["mean"], state["m2"]),
-                      env_steps=int(sum(p.env_steps for p in parts)))
+    return EvalResult(
+        returns=np.concatenate([p.returns for p in parts]),
+        fitness=np.concatenate([p.fitness for p in parts]),
+        nonfinite=np.concatenate([p.nonfinite for p in parts]),
+        obs_delta=(int(state["count"]), state["mean"], state["m2"]),
+        env_steps=int(sum(p.env_steps for p in parts)),
+    )
 
 
 class Backend(ABC):

@@ -1,4 +1,5 @@
 """The default backend: every shard in this process, one after the other."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,9 +33,12 @@ class LocalBackend(Backend):
         genomes = check_genomes(genomes, self.population, self.genome_size)
         if len(self.ranges) == 1:
             return self._evaluators[self.population].evaluate(genomes, generation, obs_norm)
-        parts = [self._evaluators[stop - start].evaluate(genomes[start:stop], generation, obs_norm,
-                                                         individuals=np.arange(start, stop))
-                 for start, stop in self.ranges]
+        parts = [
+            self._evaluators[stop - start].evaluate(
+                genomes[start:stop], generation, obs_norm, individuals=np.arange(start, stop)
+            )
+            for start, stop in self.ranges
+        ]
         return combine(parts, self.obs_dim)
 
     def close(self) -> None:

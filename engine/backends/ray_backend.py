@@ -12,6 +12,7 @@ holds the checkpoint of the last complete generation, so `--resume` continues fr
 
 Ray is optional (`pip install -e ".[ray]"`): it is imported only when this backend connects.
 """
+
 from __future__ import annotations
 
 import collections
@@ -39,13 +40,14 @@ def import_ray():
 
 
 def parse_address(address: str) -> tuple[str, int]:
-    """"HOST:PORT", "[v6]:PORT" or "ray://HOST:PORT" -> (host, port)."""
+    """ "HOST:PORT", "[v6]:PORT" or "ray://HOST:PORT" -> (host, port)."""
     text = address.removeprefix("ray://")
     host, sep, port = text.rpartition(":")
     host = host.strip("[]")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise BackendError(f"--ray-address must be auto or HOST:PORT (the head's GCS port, 6379 by default); "
-                           f"got {address!r}")
+        raise BackendError(
+            f"--ray-address must be auto or HOST:PORT (the head's GCS port, 6379 by default); got {address!r}"
+        )
     return host, int(port)
 
 
@@ -56,10 +58,14 @@ def probe(address: str, timeout: float) -> None:
         with socket.create_connection((host, port), timeout=timeout):
             pass
     except OSError as error:
-        reason = (f"no answer within {timeout:g} s" if isinstance(error, TimeoutError)
-                  else (error.strerror or str(error)).lower())
-        raise BackendError(f"cannot reach a Ray cluster at {address} ({reason}); "
-                           f"is `ray start --head` running there?") from None
+        reason = (
+            f"no answer within {timeout:g} s"
+            if isinstance(error, TimeoutError)
+            else (error.strerror or str(error)).lower()
+        )
+        raise BackendError(
+            f"cannot reach a Ray cluster at {address} ({reason}); is `ray start --head` running there?"
+        ) from None
 
 
 class ShardWorker:
@@ -82,21 +88,27 @@ class ShardWorker:
             evaluator = self._evaluator(size)
         import ray
 
-        return {"genome_size": evaluator.genome_size, "obs_dim": evaluator.obs_dim,
-                "node": ray.get_runtime_context().get_node_id(), "pid": os.getpid()}
+        return {
+            "genome_size": evaluator.genome_size,
+            "obs_dim": evaluator.obs_dim,
+            "node": ray.get_runtime_context().get_node_id(),
+            "pid": os.getpid(),
+        }
 
     def evaluate(self, genomes: np.ndarray, generation: int, obs_state: tuple, start: int) -> tuple:
         count, mean, m2, var_floor, eps = obs_state
         obs_norm = RunningNorm(len(mean), var_floor, eps)
         obs_norm.load_state_dict({"count": count, "mean": mean, "m2": m2})
-        result = self._evaluator(len(genomes)).evaluate(genomes, generation, obs_norm,
-                                                       individuals=np.arange(start, start + len(genomes)))
+        result = self._evaluator(len(genomes)).evaluate(
+            genomes, generation, obs_norm, individuals=np.arange(start, start + len(genomes))
+        )
         return result.returns, result.fitness, result.nonfinite, result.obs_delta, result.env_steps
 
 
 @dataclass
 class Retry:
     """A shard resubmitted because its worker was lost."""
+
     generation: int
     """0-based generation being evaluated."""
     shard: int
@@ -115,8 +127,13 @@ class RayBackend(Backend):
 
     name = "ray"
 
-    def __init__(self, address: str | None = None, workers: int | None = None,
-                 connect_timeout: float = 5.0, start_timeout: float = 600.0):
+    def __init__(
+        self,
+        address: str | None = None,
+        workers: int | None = None,
+        connect_timeout: float = 5.0,
+        start_timeout: float = 600.0,
+    ):
         if workers is not None and workers < 1:
             raise BackendError(f"--workers must be >= 1; got {workers}")
         self.address, self.workers = address, workers
@@ -138,8 +155,10 @@ class RayBackend(Backend):
 
                 resolved = canonicalize_bootstrap_address("auto")
             except ConnectionError:
-                raise BackendError("--ray-address auto: no Ray cluster found on this machine; start one with "
-                                   "`ray start --head` (or join one with `ray start --address HEAD:6379`)") from None
+                raise BackendError(
+                    "--ray-address auto: no Ray cluster found on this machine; start one with "
+                    "`ray start --head` (or join one with `ray start --address HEAD:6379`)"
+                ) from None
             except (ImportError, AttributeError):
                 return "auto"
             probe(resolved, self.connect_timeout)
@@ -160,7 +179,7 @@ class RayBackend(Backend):
                     ray.init(address="local", num_cpus=os.cpu_count() or 1, include_dashboard=False, **quiet)
                 else:
                     ray.init(address=target, **quiet)
-            except Exception as error:   # Ray raises several kinds; the command line needs one line
+            except Exception as error:  # Ray raises several kinds; the command line needs one line
                 where = f"at {target}" if target else "on this machine"
                 lines = str(error).strip().splitlines() or [type(error).__name__]
                 raise BackendError(f"cannot start Ray {where}: {lines[0]}") from None
@@ -186,9 +205,18 @@ class RayBackend(Backend):
 
     def _retryable(self):
         errors = self._ray.exceptions
-        return tuple(getattr(errors, name) for name in
-                     ("RayActorError", "ObjectLostError", "NodeDiedError", "WorkerCrashedError",
-                      "OutOfMemoryError", "LocalRayletDiedError") if hasattr(errors, name))
+        return tuple(
+            getattr(errors, name)
+            for name in (
+                "RayActorError",
+                "ObjectLostError",
+                "NodeDiedError",
+                "WorkerCrashedError",
+                "OutOfMemoryError",
+                "LocalRayletDiedError",
+            )
+            if hasattr(errors, name)
+        )
 
     def start(self, config: cfg.EvolveConfig) -> None:
         self.connect()
@@ -200,11 +228,13 @@ class RayBackend(Backend):
         count = min(self.planned_workers(self.threads), len(self.ranges))
         cpus = self.cluster_cpus()
         if count * self.threads > cpus:
-            raise BackendError(f"{count} Ray workers x {self.threads} threads need {count * self.threads} CPUs; "
-                               f"the cluster has {cpus}")
+            raise BackendError(
+                f"{count} Ray workers x {self.threads} threads need {count * self.threads} CPUs; the cluster has {cpus}"
+            )
         sizes = sorted({stop - start for start, stop in self.ranges}, reverse=True)
-        worker_class = ray.remote(ShardWorker).options(num_cpus=self.threads, scheduling_strategy="SPREAD",
-                                                       max_restarts=0, max_task_retries=0)
+        worker_class = ray.remote(ShardWorker).options(
+            num_cpus=self.threads, scheduling_strategy="SPREAD", max_restarts=0, max_task_retries=0
+        )
         config_dict = cfg.to_dict(config)
         actors = [worker_class.remote(config_dict, self.threads) for _ in range(count)]
         pending = {actor.prepare.remote(sizes): actor for actor in actors}
@@ -240,8 +270,9 @@ class RayBackend(Backend):
                 start, stop = self.ranges[shard]
                 in_flight[actor.evaluate.remote(genomes[start:stop], generation, obs_state, start)] = (actor, shard)
             if not in_flight:
-                raise NoWorkersLeft(f"no Ray worker left (all {len(self._nodes)} died) during generation "
-                                    f"{generation + 1}")
+                raise NoWorkersLeft(
+                    f"no Ray worker left (all {len(self._nodes)} died) during generation {generation + 1}"
+                )
             (ref,), _ = ray.wait(list(in_flight), num_returns=1)
             actor, shard = in_flight.pop(ref)
             try:
@@ -250,12 +281,13 @@ class RayBackend(Backend):
                 self.retries.append(Retry(generation, shard, self._nodes.get(actor, "?"), type(error).__name__))
                 self._actors.remove(actor)
                 self._kill([actor])
-                pending.appendleft(shard)     # to the next idle survivor
+                pending.appendleft(shard)  # to the next idle survivor
                 continue
             except ray.exceptions.RayTaskError as error:
                 raise error.as_instanceof_cause() from None
-            parts[shard] = EvalResult(returns=returns, fitness=fitness, nonfinite=nonfinite,
-                                      obs_delta=obs_delta, env_steps=env_steps)
+            parts[shard] = EvalResult(
+                returns=returns, fitness=fitness, nonfinite=nonfinite, obs_delta=obs_delta, env_steps=env_steps
+            )
             idle.append(actor)
         return combine(parts, self.obs_dim)
 
@@ -263,7 +295,7 @@ class RayBackend(Backend):
         for actor in actors:
             try:
                 self._ray.kill(actor, no_restart=True)
-            except Exception:    # already dead, or its node is gone
+            except Exception:  # already dead, or its node is gone
                 pass
 
     def close(self) -> None:

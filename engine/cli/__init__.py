@@ -1,4 +1,5 @@
 """Commands of `run.py`, one module per command family, each with `register(cli)`."""
+
 import sys
 
 import click

@@ -1,4 +1,5 @@
 """`python run.py bench ...`: speed benchmarks."""
+
 from __future__ import annotations
 
 import json
@@ -28,42 +29,90 @@ def _throughput_options(command):
 
     options = [
         click.option("--task", default=tp.DEFAULT_TASK, show_default=True, help="Task id."),
-        click.option("--populations", default=",".join(map(str, tp.DEFAULT_POPULATIONS)), show_default=True,
-                     help="Comma-separated population sizes P (simulations)."),
-        click.option("--threads", "thread_list", default=",".join(map(str, tp.DEFAULT_THREADS)), show_default=True,
-                     help="Comma-separated thread counts for (a) and (b)."),
-        click.option("--steps", type=click.IntRange(min=1), default=tp.DEFAULT_STEPS, show_default=True,
-                     help="Steps per rollout of (a) physics alone and (b) the engine."),
-        click.option("--slow-steps", type=click.IntRange(min=1), default=tp.DEFAULT_SLOW_STEPS, show_default=True,
-                     help="Steps per rollout of the slow (c) make_vec and (d) per-individual ways."),
-        click.option("--repeats", type=click.IntRange(min=1), default=tp.DEFAULT_REPEATS, show_default=True,
-                     help="Interleaved rounds; the table shows medians."),
-        click.option("--slow-max-population", type=click.IntRange(min=1), default=tp.DEFAULT_SLOW_MAX_POPULATION,
-                     show_default=True, help="Run (c) and (d) only up to this P."),
+        click.option(
+            "--populations",
+            default=",".join(map(str, tp.DEFAULT_POPULATIONS)),
+            show_default=True,
+            help="Comma-separated population sizes P (simulations).",
+        ),
+        click.option(
+            "--threads",
+            "thread_list",
+            default=",".join(map(str, tp.DEFAULT_THREADS)),
+            show_default=True,
+            help="Comma-separated thread counts for (a) and (b).",
+        ),
+        click.option(
+            "--steps",
+            type=click.IntRange(min=1),
+            default=tp.DEFAULT_STEPS,
+            show_default=True,
+            help="Steps per rollout of (a) physics alone and (b) the engine.",
+        ),
+        click.option(
+            "--slow-steps",
+            type=click.IntRange(min=1),
+            default=tp.DEFAULT_SLOW_STEPS,
+            show_default=True,
+            help="Steps per rollout of the slow (c) make_vec and (d) per-individual ways.",
+        ),
+        click.option(
+            "--repeats",
+            type=click.IntRange(min=1),
+            default=tp.DEFAULT_REPEATS,
+            show_default=True,
+            help="Interleaved rounds; the table shows medians.",
+        ),
+        click.option(
+            "--slow-max-population",
+            type=click.IntRange(min=1),
+            default=tp.DEFAULT_SLOW_MAX_POPULATION,
+            show_default=True,
+            help="Run (c) and (d) only up to this P.",
+        ),
         click.option("--force-slow", is_flag=True, help="Run (c) and (d) at every P."),
         click.option("--no-memory", is_flag=True, help="Skip the per-P peak-memory processes."),
         click.option("--no-startup", is_flag=True, help="Skip the `run.py evolve` start-up timing."),
-        click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
-                     help="Also write the report as JSON."),
+        click.option(
+            "--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON."
+        ),
     ]
     for option in reversed(options):
         command = option(command)
     return command
 
 
-def _run_throughput(task, populations, thread_list, steps, slow_steps, repeats, slow_max_population, force_slow,
-                    no_memory, no_startup, json_path) -> None:
+def _run_throughput(
+    task,
+    populations,
+    thread_list,
+    steps,
+    slow_steps,
+    repeats,
+    slow_max_population,
+    force_slow,
+    no_memory,
+    no_startup,
+    json_path,
+) -> None:
+    import envs
     from engine import throughput as tp
     from engine.checkpoint import atomic_write_text
 
-    import envs
-
     if task not in envs.TASKS:
         fail(f"--task must be one of {', '.join(sorted(envs.TASKS))}; got {task!r}")
-    settings = tp.Settings(task=task, populations=tuple(_populations(populations)),
-                           threads=tuple(_positive_list("--threads", thread_list)), steps=steps,
-                           slow_steps=slow_steps, repeats=repeats, slow_max_population=slow_max_population,
-                           force_slow=force_slow, memory=not no_memory, startup=not no_startup)
+    settings = tp.Settings(
+        task=task,
+        populations=tuple(_populations(populations)),
+        threads=tuple(_positive_list("--threads", thread_list)),
+        steps=steps,
+        slow_steps=slow_steps,
+        repeats=repeats,
+        slow_max_population=slow_max_population,
+        force_slow=force_slow,
+        memory=not no_memory,
+        startup=not no_startup,
+    )
     report = tp.run(settings, progress=lambda line: click.echo(line, err=True))
     click.echo(tp.format_report(report))
     if json_path is not None:
@@ -95,17 +144,29 @@ def bench_throughput(**options) -> None:
 
 
 @bench.command("kernels")
-@click.option("--populations", default="128,512,2048,8192", show_default=True,
-              help="Comma-separated population sizes.")
-@click.option("--steps", type=click.IntRange(min=1), default=100, show_default=True,
-              help="Steps per timed block.")
-@click.option("--repeats", type=click.IntRange(min=1), default=5, show_default=True,
-              help="Interleaved timed blocks per implementation; the table shows their median.")
-@click.option("--threads", type=click.IntRange(min=1), default=None,
-              help="Threads of the Taichi kernel's population loop (default: 1 below 1024 individuals, "
-                   "above a serial or a parallel loop per step, whichever has been faster lately).")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
-              help="Also write the rows as a JSON list of {P, taichi_us, numpy_us, ratio}.")
+@click.option("--populations", default="128,512,2048,8192", show_default=True, help="Comma-separated population sizes.")
+@click.option("--steps", type=click.IntRange(min=1), default=100, show_default=True, help="Steps per timed block.")
+@click.option(
+    "--repeats",
+    type=click.IntRange(min=1),
+    default=5,
+    show_default=True,
+    help="Interleaved timed blocks per implementation; the table shows their median.",
+)
+@click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Threads of the Taichi kernel's population loop (default: 1 below 1024 individuals, "
+    "above a serial or a parallel loop per step, whichever has been faster lately).",
+)
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also write the rows as a JSON list of {P, taichi_us, numpy_us, ratio}.",
+)
 def bench_kernels(populations: str, steps: int, repeats: int, threads: int | None, json_path: str | None) -> None:
     """Taichi HebbianMLP vs the same math batched in numpy: us per individual-step.
 

@@ -4,6 +4,7 @@
 registered strategy; ``make("package.module:ClassName", ...)`` builds a user's own subclass of
 ``Strategy``. Fitness is maximized everywhere (see ``engine.strategies.base``).
 """
+
 from __future__ import annotations
 
 import importlib
@@ -41,9 +42,7 @@ def _one_line(text: object) -> str:
 
 def _unknown(name: str, why: str) -> ValueError:
     registered = ", ".join(sorted(REGISTRY))
-    return ValueError(
-        f"strategy: {why} {name!r}; registered: {registered}; or give 'package.module:ClassName'"
-    )
+    return ValueError(f"strategy: {why} {name!r}; registered: {registered}; or give 'package.module:ClassName'")
 
 
 def resolve(name_or_path: str) -> type[Strategy]:
@@ -74,9 +73,7 @@ def resolve(name_or_path: str) -> type[Strategy]:
         if target is None:
             raise ValueError(f"strategy: module {module_name!r} has no attribute {class_name!r}")
     if not (inspect.isclass(target) and issubclass(target, Strategy)) or target is Strategy:
-        raise ValueError(
-            f"strategy: {name_or_path!r} is not a subclass of engine.strategies.Strategy"
-        )
+        raise ValueError(f"strategy: {name_or_path!r} is not a subclass of engine.strategies.Strategy")
     return target
 
 

@@ -19,10 +19,12 @@ A subclass defines ``name``; ``_initial_state`` returning its state dataclass (a
 ``StrategyState``); ``_ask``; ``_tell``; and ``sigma_mean``. Its ``__init__`` takes its
 hyperparameters as keyword arguments with defaults and passes them on to ``super().__init__``.
 """
+
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar, Mapping
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -214,9 +216,7 @@ class Strategy:
             if isinstance(current, np.ndarray):
                 value = np.array(value, dtype=current.dtype)
                 if value.shape != current.shape:
-                    raise ValueError(
-                        f"state field {field.name!r} has shape {value.shape}, expected {current.shape}"
-                    )
+                    raise ValueError(f"state field {field.name!r} has shape {value.shape}, expected {current.shape}")
             else:
                 value = type(current)(value)
             values[field.name] = value

@@ -22,6 +22,7 @@ Per generation (lambda = population_size, mu = lambda // 2, log weights w_1..w_m
             + c_mu sum_i w_i y_{i:lambda} y_{i:lambda}^T              (only the diagonal if sep)
     sigma *= exp(c_s / d_s (|p_s| / E|N(0, I)| - 1))
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -158,9 +159,9 @@ class CMAES(Strategy):
         ) * self._whiten(y_w)
         norm_ps = float(np.linalg.norm(state.path_sigma))
         generations = state.generation + 1
-        h_sigma = norm_ps / np.sqrt(1.0 - (1.0 - self.c_sigma) ** (2 * generations)) < (
-            1.4 + 2.0 / (n + 1.0)
-        ) * self.chi_n
+        h_sigma = (
+            norm_ps / np.sqrt(1.0 - (1.0 - self.c_sigma) ** (2 * generations)) < (1.4 + 2.0 / (n + 1.0)) * self.chi_n
+        )
         state.path_cov = (1.0 - self.c_c) * state.path_cov + float(h_sigma) * np.sqrt(
             self.c_c * (2.0 - self.c_c) * self.mu_eff
         ) * y_w
@@ -172,9 +173,7 @@ class CMAES(Strategy):
             state.cov = decay * state.cov + self.c_1 * state.path_cov**2 + self.c_mu * rank_mu
         else:
             rank_mu = (selected * self.weights[:, None]).T @ selected
-            state.cov = (
-                decay * state.cov + self.c_1 * np.outer(state.path_cov, state.path_cov) + self.c_mu * rank_mu
-            )
+            state.cov = decay * state.cov + self.c_1 * np.outer(state.path_cov, state.path_cov) + self.c_mu * rank_mu
 
         state.sigma = float(state.sigma * np.exp((self.c_sigma / self.d_sigma) * (norm_ps / self.chi_n - 1.0)))
         self._update_decomposition(generations)

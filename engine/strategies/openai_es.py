@@ -21,6 +21,7 @@ k generations, and transition_begin b holds the initial value for the first b ge
 ``weight_decay`` is the L2 coefficient of the OpenAI reference code (gradient of -wd/2 |mean|^2
 added to the ascent direction), 0 by default.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -30,8 +31,9 @@ import numpy as np
 from engine.strategies.base import Strategy, StrategyState, centered_ranks, check_hyperparameter
 
 
-def exponential_decay(init: float, decay: float, limit: float, step: int, transition_steps: float,
-                      transition_begin: int) -> float:
+def exponential_decay(
+    init: float, decay: float, limit: float, step: int, transition_steps: float, transition_begin: int
+) -> float:
     """``max(limit, init * decay ** (max(0, step - transition_begin) / transition_steps))``."""
     elapsed = max(0, step - transition_begin)
     return max(limit, init * decay ** (elapsed / transition_steps))
@@ -70,9 +72,7 @@ class OpenAIES(Strategy):
         weight_decay: float = 0.0,
     ) -> None:
         if isinstance(population_size, (int, np.integer)) and population_size % 2:
-            raise ValueError(
-                f"openai-es uses antithetic pairs: population_size must be even, got {population_size}"
-            )
+            raise ValueError(f"openai-es uses antithetic pairs: population_size must be even, got {population_size}")
         check = lambda key, value, *args, **kw: check_hyperparameter(self.name, key, value, *args, **kw)  # noqa: E731
         self.sigma_init = check("sigma_init", sigma_init, 0.0, low_open=True)
         self.sigma_decay = check("sigma_decay", sigma_decay, 0.0, 1.0, low_open=True)
@@ -116,14 +116,26 @@ class OpenAIES(Strategy):
     @property
     def sigma(self) -> float:
         """Sampling standard deviation of the current generation (same for every dimension)."""
-        return exponential_decay(self.sigma_init, self.sigma_decay, self.sigma_limit, self.state.generation,
-                                 self.transition_steps, self.transition_begin)
+        return exponential_decay(
+            self.sigma_init,
+            self.sigma_decay,
+            self.sigma_limit,
+            self.state.generation,
+            self.transition_steps,
+            self.transition_begin,
+        )
 
     @property
     def learning_rate(self) -> float:
         """Adam step size of the current generation."""
-        return exponential_decay(self.lrate_init, self.lrate_decay, self.lrate_limit, self.state.generation,
-                                 self.transition_steps, self.transition_begin)
+        return exponential_decay(
+            self.lrate_init,
+            self.lrate_decay,
+            self.lrate_limit,
+            self.state.generation,
+            self.transition_steps,
+            self.transition_begin,
+        )
 
     @property
     def sigma_mean(self) -> float:

@@ -11,6 +11,7 @@ Defaults follow the paper: sigma_init 0.5, elite_ratio 0.1, c_mu 1.0, c_sigma 0.
 mean defaults to zeros; the paper draws Hebbian coefficients U(-1, 1) and the engine passes that
 draw as ``init_mean``.
 """
+
 from __future__ import annotations
 
 import dataclasses
