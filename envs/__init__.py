@@ -4,20 +4,26 @@
     envs.make_pool(task_id, num_envs, threads=None, **task_kwargs)  # the engine's fast path
     envs.TASKS                                                      # task_id -> task class
 
-See envs/base.py for the pool API and the task interface.
+Modules: `task` (the task interface and registry), `gymnasium_terms` (Gymnasium's formulas),
+`simulators` (MuJoCo backends), `pool` (`Pool`), `wrappers` (Gymnasium's APIs over a pool); `base`
+re-exports all a task module needs. One module per task below; importing `envs` registers them all
+(the `han/...` ones with Gymnasium too).
 """
 
-import importlib
-import importlib.util
-
-from . import ant, half_cheetah, hopper, swimmer, walker2d  # noqa: F401  (they register themselves)
-from .base import TASKS, Pool, SingleEnv, Task, VectorEnv, make_pool, make_vec, register_gymnasium, register_task
-
-# The paper's perturbation and morphology tasks, each in its own module; imported when present so
-# that `import envs` registers them (with Gymnasium too).
-for _module in ("pendulum_cheetah", "ant_mutilated", "velocity_cheetah", "go1"):
-    if importlib.util.find_spec(f"{__name__}.{_module}") is not None:
-        importlib.import_module(f"{__name__}.{_module}")
+from . import (  # noqa: F401  (each task module registers its task)
+    ant,
+    ant_mutilated,
+    go1,
+    half_cheetah,
+    hopper,
+    pendulum_cheetah,
+    swimmer,
+    velocity_cheetah,
+    walker2d,
+)
+from .pool import Pool, make_pool
+from .task import TASKS, Task, register_task, task_class
+from .wrappers import SingleEnv, VectorEnv, make_vec, register_gymnasium
 
 __all__ = [
     "TASKS",
@@ -29,4 +35,5 @@ __all__ = [
     "make_vec",
     "register_gymnasium",
     "register_task",
+    "task_class",
 ]

@@ -7,7 +7,8 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from .base import Frame, Task, locomotion_reward, register_task, reset_noise, state_observation, xy_position_info
+from .gymnasium_terms import locomotion_reward, reset_noise, state_observation, xy_position_info
+from .task import Frame, Task, register_task
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,7 +10,8 @@ import mujoco
 import numpy as np
 
 from .ant import Ant, AntConfig
-from .base import Frame, register_gymnasium, register_task
+from .task import Frame, register_task
+from .wrappers import register_gymnasium
 
 #: Leg names of this task -> (the ankle capsule of that leg in Gymnasium's ant.xml, its direction).
 #: The names follow the ant's geometry, with +x (the rewarded direction) as front and +y as left;

@@ -9,7 +9,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .base import Frame, Task, register_gymnasium, register_task
+from .task import Frame, Task, register_task
+from .wrappers import register_gymnasium
 
 #: The robot's MJCF (primitive geoms, published dimensions; see the comment at its top).
 GO1_XML = Path(__file__).parent / "assets" / "go1.xml"

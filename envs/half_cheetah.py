@@ -8,7 +8,8 @@ import re
 import mujoco
 import numpy as np
 
-from .base import Frame, Task, locomotion_reward, register_task, reset_noise, state_observation
+from .gymnasium_terms import locomotion_reward, reset_noise, state_observation
+from .task import Frame, Task, register_task
 
 
 @dataclasses.dataclass(frozen=True)

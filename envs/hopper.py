@@ -6,7 +6,8 @@ import dataclasses
 
 import numpy as np
 
-from .base import Frame, Task, in_open_range, locomotion_reward, register_task, state_observation
+from .gymnasium_terms import in_open_range, locomotion_reward, state_observation
+from .task import Frame, Task, register_task
 
 
 @dataclasses.dataclass(frozen=True)

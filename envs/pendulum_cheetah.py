@@ -8,8 +8,10 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from .base import Frame, register_gymnasium, register_task, state_observation
+from .gymnasium_terms import state_observation
 from .half_cheetah import HalfCheetah, HalfCheetahConfig, compile_without_settotalmass, strip_settotalmass
+from .task import Frame, register_task
+from .wrappers import register_gymnasium
 
 #: Default bob position, m. A good gait runs at about 7 m/s; the head's tip is about 0.76 m ahead
 #: of rootx and the bob's radius is 0.1 m, so at 7 m/s from rest (about 0.3 s lost speeding up) the

@@ -6,7 +6,8 @@ import dataclasses
 
 import numpy as np
 
-from .base import Frame, Task, locomotion_reward, register_task, state_observation, xy_position_info
+from .gymnasium_terms import locomotion_reward, state_observation, xy_position_info
+from .task import Frame, Task, register_task
 
 
 @dataclasses.dataclass(frozen=True)

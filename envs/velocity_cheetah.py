@@ -6,8 +6,10 @@ import dataclasses
 
 import numpy as np
 
-from .base import Frame, control_cost, register_gymnasium, register_task
+from .gymnasium_terms import control_cost
 from .half_cheetah import HalfCheetah
+from .task import Frame, register_task
+from .wrappers import register_gymnasium
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,8 +6,8 @@ import dataclasses
 
 import numpy as np
 
-from .base import register_task
 from .hopper import Hopper
+from .task import register_task
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,8 +7,8 @@ import mujoco
 import numpy as np
 
 import envs
-from envs.base import gymnasium_asset
 from envs.half_cheetah import compile_without_settotalmass
+from envs.task import gymnasium_asset
 
 ALL_TASKS = ["Swimmer-v5", "Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5"]
 

@@ -7,8 +7,8 @@ import pytest
 
 import envs
 from envs.ant import Ant
-from envs.base import SingleEnv
 from envs.half_cheetah import HalfCheetah
+from envs.wrappers import SingleEnv
 
 ALL_TASKS = ["Swimmer-v5", "Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5"]
 # one task per backend: mujoco.batch.Batch, and one MjData per simulation (Ant's contact forces)

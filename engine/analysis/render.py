@@ -58,7 +58,7 @@ def main(spec: dict) -> int:
     import mujoco
 
     import envs  # noqa: F401  (registers the tasks)
-    from envs.base import task_class
+    from envs import task_class
 
     task = task_class(spec["task_id"])(**spec["task_kwargs"])
     model = task.build_models(1)[0]
