@@ -3,7 +3,7 @@
     python benchmarks/bench_kernels.py [--populations 128,512,2048,8192] [--steps 100] [--repeats 5]
                                        [--threads N] [--json FILE]
 
-The same as `python run.py bench kernels` (the measuring code is `engine.bench.kernel_rows`):
+The same as `python run.py bench kernels` (the measuring code is `benchmarks.kernel_speed.kernel_rows`):
 17-16-6 HalfCheetah net, window 10, update_every 4, max normalization, float32; medians of
 interleaved repeats.
 """

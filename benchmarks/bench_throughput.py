@@ -4,7 +4,7 @@
                                           [--threads 1,2] [--steps 100] [--slow-steps 20] [--repeats 3]
                                           [--slow-max-population 512] [--force-slow] [--json FILE]
 
-The same as `python run.py bench` (the measuring code is `engine.throughput`; see its docstring
+The same as `python run.py bench` (the measuring code is `benchmarks.throughput`; see its docstring
 for what (a), (a*), (b), (c) and (d) are and how they are timed).
 """
 

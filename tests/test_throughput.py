@@ -220,7 +220,7 @@ def test_physics_counters_are_mujocos_own():
     """The bench's contact / constraint / solver-iteration means equal plain MjData stepping."""
     import mujoco
 
-    from engine.throughput import ACTION_BATCHES, Physics, count_physics
+    from benchmarks.throughput.ways import ACTION_BATCHES, Physics, count_physics
 
     physics = Physics("HalfCheetah-v5", 3, 1, 30, seed=5, kwargs={})
     try:

@@ -25,7 +25,7 @@ def _populations(text: str) -> list[int]:
 
 def _throughput_options(command):
     """The options of the full benchmark, shared by `bench` itself and `bench throughput`."""
-    from engine import throughput as tp
+    from benchmarks import throughput as tp
 
     options = [
         click.option("--task", default=tp.DEFAULT_TASK, show_default=True, help="Task id."),
@@ -96,7 +96,7 @@ def _run_throughput(
     json_path,
 ) -> None:
     import envs
-    from engine import throughput as tp
+    from benchmarks import throughput as tp
     from engine.checkpoint import atomic_write_text
 
     if task not in envs.TASKS:
@@ -130,7 +130,7 @@ def bench(ctx: click.Context, **options) -> None:
 
     Env-steps/s of (a) physics alone, (b) the engine's evaluation, (c) gymnasium.make_vec + numpy
     and (d) one gymnasium env + numpy net per individual, with the ratios b/a, b/c, b/d, peak
-    memory and start-up time; see engine/throughput.py.
+    memory and start-up time; see benchmarks/throughput/.
     """
     if ctx.invoked_subcommand is None:
         _run_throughput(**options)
@@ -172,7 +172,7 @@ def bench_kernels(populations: str, steps: int, repeats: int, threads: int | Non
 
     17-16-6 HalfCheetah net, window 10, update_every 4, max normalization, float32.
     """
-    from engine.bench import format_kernel_table, json_rows, kernel_rows
+    from benchmarks.kernel_speed import format_kernel_table, json_rows, kernel_rows
     from engine.checkpoint import atomic_write_text
 
     sizes = _populations(populations)

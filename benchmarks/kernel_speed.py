@@ -1,4 +1,4 @@
-"""Benchmarks shared by `python run.py bench ...` and the scripts in `benchmarks/`.
+"""`python run.py bench kernels`: the Taichi Hebbian kernel against the same math batched in numpy.
 
 `kernel_rows` times the Taichi Hebbian kernel against the same math batched in numpy
 (`kernels.reference.ReferenceHebbianMLP` in float32) for the 17-16-6 HalfCheetah net under
