@@ -16,8 +16,8 @@ code: a file containing an object array is rejected with a ``ValueError``.
 State of several components (a strategy, an observation normalizer, an RNG) is stored together
 by flattening each nested state dict under a prefix (``flatten_state``): arrays go to the npz,
 scalars (int, float, str, bool, None) go to the JSON metadata, keys are joined with ``/``.
-Non-finite floats (a best fitness of -inf) are encoded as ``{"__float__": "-inf"}`` so the JSON
-stays standard; Python ints of any size (PCG64 state is 128-bit) are exact in JSON.
+Non-finite floats (a best fitness of -inf) are encoded as ``{"__float__": "-inf"}`` (the one JSON
+convention of `engine.files`); Python ints of any size (PCG64 state is 128-bit) are exact in JSON.
 """
 
 from __future__ import annotations
@@ -25,14 +25,14 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import math
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from engine.files import atomic_write_bytes, atomic_write_text, decode, dumps
 
 __all__ = [
     "atomic_write_bytes",
@@ -45,8 +45,6 @@ __all__ = [
     "unflatten_state",
     "rng_state",
     "rng_from_state",
-    "to_json_safe",
-    "from_json_safe",
 ]
 
 META_MEMBER = "__meta_json__"
@@ -62,89 +60,6 @@ _BIT_GENERATORS = {
     "SFC64": np.random.SFC64,
     "MT19937": np.random.MT19937,
 }
-
-
-# --------------------------------------------------------------------------- atomic writes
-def _fsync_directory(directory: Path) -> None:
-    """Make a rename durable: the directory entry must reach the disk, not only the file data."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:  # e.g. Windows cannot open directories; the rename is still atomic there
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that readers see the old content or the new, never a part.
-
-    Writes a temp file in the same directory (``os.replace`` is atomic only within a file
-    system), flushes and fsyncs it, then renames it over ``path``. On any error the temp file is
-    removed and ``path`` is untouched.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        try:
-            os.unlink(tmp_name)
-        except FileNotFoundError:
-            pass
-        raise
-    _fsync_directory(path.parent)
-
-
-def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> None:
-    """``atomic_write_bytes`` for text."""
-    atomic_write_bytes(path, text.encode(encoding))
-
-
-# --------------------------------------------------------------------------- JSON helpers
-def to_json_safe(value: Any) -> Any:
-    """Return ``value`` with numpy scalars made plain and non-finite floats tagged.
-
-    Standard JSON has no NaN/Infinity; ``{"__float__": "nan" | "inf" | "-inf"}`` stands in.
-    Raises ``TypeError`` for anything that is not a dict, list/tuple, str, bool, int, float or None.
-    """
-    if isinstance(value, dict):
-        return {str(key): to_json_safe(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_json_safe(item) for item in value]
-    if value is None or isinstance(value, (str, bool, np.bool_)):
-        return bool(value) if isinstance(value, np.bool_) else value
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        if math.isfinite(value):
-            return value
-        return {"__float__": "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")}
-    raise TypeError(f"not JSON-serializable metadata: {type(value).__name__}")
-
-
-def from_json_safe(value: Any) -> Any:
-    """Inverse of ``to_json_safe``."""
-    if isinstance(value, dict):
-        if set(value) == {"__float__"}:
-            return float(value["__float__"])
-        return {key: from_json_safe(item) for key, item in value.items()}
-    if isinstance(value, list):
-        return [from_json_safe(item) for item in value]
-    return value
-
-
-def _dumps(meta: Mapping[str, Any], indent: int | None = None) -> str:
-    return json.dumps(to_json_safe(dict(meta)), allow_nan=False, indent=indent, sort_keys=True)
 
 
 # --------------------------------------------------------------------------- checkpoints
@@ -190,7 +105,7 @@ def save_checkpoint(
         if array.dtype.hasobject:
             raise ValueError(f"checkpoint array {key!r} has dtype object; it would need pickle")
         members[key] = array
-    meta_text = _dumps(meta)
+    meta_text = dumps(dict(meta), sort_keys=True)
     members[META_MEMBER] = np.frombuffer(meta_text.encode("utf-8"), dtype=np.uint8)
     # No allow_pickle argument: numpy < 2.1 would store it as an array named "allow_pickle".
     # The hasobject check above already guarantees nothing needs pickle.
@@ -229,7 +144,7 @@ def _read_meta(npz_path: Path, archive) -> dict[str, Any]:
     raw = archive[META_MEMBER]
     if raw.dtype != np.uint8 or raw.ndim != 1:
         raise ValueError(f"{npz_path}: corrupt {META_MEMBER} member")
-    return from_json_safe(json.loads(raw.tobytes().decode("utf-8")))
+    return decode(json.loads(raw.tobytes().decode("utf-8")))
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

@@ -17,7 +17,7 @@ import numpy as np
 
 from engine import config as cfg
 from engine import runs
-from engine.checkpoint import atomic_write_bytes, atomic_write_text
+from engine.files import atomic_write_bytes, atomic_write_text, write_json
 
 
 def parse_list(name: str, text: str, kind) -> list:
@@ -67,7 +67,7 @@ def run_grid(base: cfg.EvolveConfig, out: Path, windows, hebb_hz, seeds, progres
                         "best_fitness": summary["best_fitness"],
                     }
                 )
-                runs.write_json(out / "grid.json", {"cells": cells})
+                write_json(out / "grid.json", {"cells": cells})
     write_tables(out, cells, windows, hebb_hz)
     return cells
 

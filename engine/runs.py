@@ -6,7 +6,7 @@
     DIR/checkpoints/best.npz     the best genome so far and the observation statistics
     DIR/summary.json             written when the run finishes
 
-All files are written atomically (temp file, fsync, rename).
+All files are written atomically, JSON with `engine.files`' convention for non-finite numbers.
 """
 
 from __future__ import annotations
@@ -18,32 +18,29 @@ from pathlib import Path
 import numpy as np
 
 from engine import config as cfg
-from engine.checkpoint import atomic_write_text, checkpoint_exists, load_checkpoint, to_json_safe
+from engine.checkpoint import checkpoint_exists, load_checkpoint
+from engine.files import atomic_write_text, decode, dumps, read_json
 from engine.normalization import RunningNorm
 
 LATEST, BEST = "checkpoints/latest", "checkpoints/best"
-
-
-def write_json(path: Path, data) -> None:
-    atomic_write_text(path, json.dumps(to_json_safe(data), indent=1, sort_keys=True) + "\n")
 
 
 def read_config(run_dir: Path) -> cfg.EvolveConfig:
     path = Path(run_dir) / "config.json"
     if not path.exists():
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json)")
-    return cfg.from_dict(json.loads(path.read_text()))
+    return cfg.from_dict(read_json(path))
 
 
 def read_log(run_dir: Path) -> list[dict]:
     path = Path(run_dir) / "log.jsonl"
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return [decode(json.loads(line)) for line in path.read_text().splitlines() if line.strip()]
 
 
 def write_log(run_dir: Path, rows: list[dict]) -> None:
-    atomic_write_text(Path(run_dir) / "log.jsonl", "".join(json.dumps(row) + "\n" for row in rows))
+    atomic_write_text(Path(run_dir) / "log.jsonl", "".join(dumps(row) + "\n" for row in rows))
 
 
 def obs_norm_from(arrays: dict, dim: int) -> RunningNorm:

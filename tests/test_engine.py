@@ -148,6 +148,18 @@ def test_diverging_individuals_rank_last_without_nan():
 
 
 # -- runs ------------------------------------------------------------------------------------------
+def test_a_config_with_an_infinite_range_reads_back(tmp_path):
+    # Hopper's preset has healthy_z_range = [0.7, inf]: config.json stores inf in the one JSON
+    # convention of engine.files, and every command that opens the folder reads it back as inf
+    from engine.evolve import prepare_run_dir
+
+    config = cfg.resolve(task="Hopper-v5", condition="E")
+    assert config.task.kwargs["healthy_z_range"][1] == float("inf")
+    prepare_run_dir(tmp_path / "run", config, resume=False)
+    assert "Infinity" not in (tmp_path / "run" / "config.json").read_text()
+    assert runs.read_config(tmp_path / "run") == config
+
+
 def test_run_folder_contents_and_determinism(tmp_path):
     config = small_config()
     first = evolve(config, tmp_path / "a")

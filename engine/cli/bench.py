@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from . import fail
@@ -97,7 +95,7 @@ def _run_throughput(
 ) -> None:
     import envs
     from benchmarks import throughput as tp
-    from engine.checkpoint import atomic_write_text
+    from engine.files import write_json
 
     if task not in envs.TASKS:
         fail(f"--task must be one of {', '.join(sorted(envs.TASKS))}; got {task!r}")
@@ -117,7 +115,7 @@ def _run_throughput(
     click.echo(tp.format_report(report))
     if json_path is not None:
         try:
-            atomic_write_text(json_path, json.dumps(report, indent=2) + "\n")
+            write_json(json_path, report, indent=2, sort_keys=False)
         except OSError as error:
             fail(f"cannot write --json {json_path}: {error}")
 
@@ -173,14 +171,14 @@ def bench_kernels(populations: str, steps: int, repeats: int, threads: int | Non
     17-16-6 HalfCheetah net, window 10, update_every 4, max normalization, float32.
     """
     from benchmarks.kernel_speed import format_kernel_table, json_rows, kernel_rows
-    from engine.checkpoint import atomic_write_text
+    from engine.files import write_json
 
     sizes = _populations(populations)
     rows = kernel_rows(sizes, steps=steps, repeats=repeats, threads=threads)
     click.echo(format_kernel_table(rows, steps, repeats))
     if json_path is not None:
         try:
-            atomic_write_text(json_path, json.dumps(json_rows(rows), indent=2) + "\n")
+            write_json(json_path, json_rows(rows), indent=2, sort_keys=False)
         except OSError as error:
             fail(f"cannot write --json {json_path}: {error}")
 
