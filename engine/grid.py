@@ -17,7 +17,7 @@ import numpy as np
 
 from engine import config as cfg
 from engine import runs
-from engine.files import atomic_write_bytes, atomic_write_text, write_json
+from engine.files import atomic_write_text, write_json
 
 
 def parse_list(name: str, text: str, kind) -> list:
@@ -99,23 +99,7 @@ def write_tables(out: Path, cells, windows, hebb_hz) -> None:
         lines.append(f"| {window} | " + " | ".join("-" if np.isnan(v) else f"{v:.1f}" for v in row) + " |")
     atomic_write_text(out / "grid.md", "Final best fitness (mean over seeds)\n\n" + "\n".join(lines) + "\n")
 
-    import matplotlib
+    from engine.analysis import figures
+    from engine.analysis.report import save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(1.2 * len(hebb_hz) + 2, 0.8 * len(windows) + 1.5))
-    image = ax.imshow(table, origin="lower", cmap="viridis", aspect="auto")
-    ax.set_xticks(range(len(hebb_hz)), [f"{hz:g}" for hz in hebb_hz])
-    ax.set_yticks(range(len(windows)), [str(w) for w in windows])
-    ax.set_xlabel("f_hebb (Hz)")
-    ax.set_ylabel("window M")
-    from engine.analysis.figures import label_cells
-
-    label_cells(ax, image, table)
-    fig.colorbar(image, ax=ax, label="final best fitness")
-    fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png", dpi=100)
-    plt.close(fig)
-    atomic_write_bytes(out / "heatmap.png", png.getvalue())
+    save_figure(figures.fitness_heatmap(windows, hebb_hz, table), out, "heatmap.png")

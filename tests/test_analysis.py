@@ -25,7 +25,8 @@ from engine.analysis import (
     total_plasticity,
     write_json,
 )
-from engine.analysis.workflows import AnalysisError, parse_mass, parse_times
+from engine.analysis.inputs import AnalysisError, parse_mass, parse_times
+from engine.files import read_json
 
 SHAPES = ((3, 4), (2, 3))  # 12 + 6 weights
 
@@ -214,8 +215,12 @@ def test_parse_times():
 
 def test_write_json_is_atomic_and_strict(tmp_path):
     path = tmp_path / "out" / "summary.json"
-    write_json(path, {"a": np.float32(1.5), "b": np.array([1, 2]), "c": float("nan"), "d": (np.bool_(True),)})
-    assert json.loads(path.read_text()) == {"a": 1.5, "b": [1, 2], "c": None, "d": [True]}
+    data = {"a": np.float32(1.5), "b": np.array([1, 2]), "c": float("nan"), "d": (np.bool_(True),), "e": -np.inf}
+    write_json(path, data)
+    text = json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+    assert text == {"a": 1.5, "b": [1, 2], "c": {"__float__": "nan"}, "d": [True], "e": {"__float__": "-inf"}}
+    back = read_json(path)  # the one convention of engine.files reads back losslessly
+    assert np.isnan(back["c"]) and back["e"] == -np.inf
     assert [p.name for p in path.parent.iterdir()] == ["summary.json"]  # no temporary file left
     with pytest.raises(TypeError):
         write_json(path, {"x": object()})

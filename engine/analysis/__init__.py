@@ -6,8 +6,11 @@ Pure functions on arrays (tested on synthetic signals):
   shared basis), the self-distance matrix, distances to a reference snapshot;
 - `spectra`: amplitude spectra and dominant non-zero frequencies;
 - `experiments`: freeze effect, collision / recovery / weight return, per-phase means, 95 % CIs;
-- `figures` (matplotlib, Agg canvas) and `report` (atomic JSON, index.html);
-- `workflows`: the commands of `engine.cli.analysis` as functions (deploy, compute, draw, write).
+- `figures` (matplotlib, Agg canvas) and `report` (`Report`: figures, summary JSON, index.html);
+
+The commands of `engine.cli.analysis` as functions (deploy, compute, draw, write a report): one
+module each in `commands/`, with their shared run-folder inputs in `inputs` (`workflows` re-exports
+both).
 """
 
 from .dynamics import (

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 __all__ = [
-    "save",
     "weights_over_time",
     "plasticity",
     "pca_trajectory",
@@ -22,6 +20,7 @@ __all__ = [
     "perturbation",
     "switching",
     "grid_heatmaps",
+    "fitness_heatmap",
     "morph_bars",
     "gait_scatter",
 ]
@@ -34,13 +33,6 @@ def _figure(w: float, h: float, ncols: int = 1, nrows: int = 1, **kw):
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
     return fig, axes
-
-
-def save(fig: Figure, folder: Path | str, name: str) -> str:
-    """Save as folder/name (PNG) and return the name."""
-    fig.tight_layout()
-    fig.savefig(Path(folder) / name)
-    return name
 
 
 def _vlines(ax, times: Sequence[float], color="k", label=None, style="--"):
@@ -310,6 +302,20 @@ def grid_heatmaps(windows, hzs, ratio, fitness) -> Figure:
         ax.set_ylabel("M (window)")
         ax.set_title(title)
         label_cells(ax, im, data)
+    return fig
+
+
+def fitness_heatmap(windows, hzs, table) -> Figure:
+    """The grid's final best fitness (mean over seeds) per (M, f_hebb), M increasing upwards."""
+    fig, ax = _figure(1.2 * len(hzs) + 2, 0.8 * len(windows) + 1.5)
+    ax = ax[0, 0]
+    image = ax.imshow(table, origin="lower", cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(hzs)), [f"{hz:g}" for hz in hzs])
+    ax.set_yticks(range(len(windows)), [str(w) for w in windows])
+    ax.set_xlabel("f_hebb (Hz)")
+    ax.set_ylabel("window M")
+    label_cells(ax, image, table)
+    fig.colorbar(image, ax=ax, label="final best fitness")
     return fig
 
 

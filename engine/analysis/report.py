@@ -1,56 +1,63 @@
-"""Output files of the analyses: JSON written atomically, figures saved with the Agg backend, index.html."""
+"""What an analysis command writes: figures, summary JSON and index.html, through one `Report`.
+
+    report = Report(folder)
+    report.figure(figs.plasticity(...), "plasticity.png", "Total plasticity dW_t, summed over layers.")
+    report.table("Freeze", ("", "before", "after"), rows)
+    report.write(summary, title="analyze: runs/x")     # summary.json (+ "figures") and index.html
+
+Every file goes through `engine.files` (atomic; non-finite numbers as {"__float__": "nan"}).
+"""
 
 from __future__ import annotations
 
 import html
-import json
-import math
-import os
-import tempfile
+import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from matplotlib.figure import Figure
 
-__all__ = ["jsonable", "write_json", "write_index", "flatten"]
+from engine.files import atomic_write_bytes, atomic_write_text, decode, jsonable, write_json
 
-
-def jsonable(value: Any) -> Any:
-    """Plain JSON data: numpy scalars and arrays to Python, NaN/inf to None, tuples to lists."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, Path):
-        return str(value)
-    return value
+__all__ = ["Report", "flatten", "save_figure", "write_index", "write_json"]
 
 
-def write_json(path: Path | str, data: Any) -> Path:
-    """Write data as JSON atomically: a temporary file in the same folder, then os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(jsonable(data), handle, indent=2, sort_keys=False, allow_nan=False)
-            handle.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+def save_figure(fig: Figure, folder: Path | str, name: str) -> str:
+    """Save as folder/name (PNG), atomically, and return the name."""
+    fig.tight_layout()
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
+    atomic_write_bytes(Path(folder) / name, png.getvalue())
+    return name
+
+
+class Report:
+    """The output folder of one analysis command: figures and tables as they are made, then
+    `write(summary)` writes the summary JSON (with the figures' names under "figures") and the index."""
+
+    def __init__(self, folder: Path | str):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.figures: list[tuple[str, str]] = []
+        self.tables: list[tuple[str, Sequence[str], Sequence[Sequence[Any]]]] = []
+
+    def figure(self, fig: Figure, name: str, caption: str) -> str:
+        self.figures.append((save_figure(fig, self.folder, name), caption))
+        return name
+
+    def table(self, title: str, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+        self.tables.append((title, header, rows))
+
+    @property
+    def figure_names(self) -> list[str]:
+        return [name for name, _ in self.figures]
+
+    def write(self, summary: dict, title: str, json_name: str = "summary.json", notes: Sequence[str] = ()) -> dict:
+        summary["figures"] = self.figure_names
+        write_json(self.folder / json_name, summary, indent=2, sort_keys=False)
+        write_index(self.folder, title, self.figures, summary, self.tables, notes)
+        return summary
 
 
 def flatten(data: Any, prefix: str = "") -> list[tuple[str, Any]]:
@@ -68,9 +75,9 @@ def flatten(data: Any, prefix: str = "") -> list[tuple[str, Any]]:
 
 
 def _format(value: Any) -> str:
-    value = jsonable(value)
+    value = decode(jsonable(value))
     if isinstance(value, float):
-        return f"{value:.6g}"
+        return f"{value:.6g}" if value == value else "n/a"
     if isinstance(value, list):
         if len(value) > 12:
             return "[" + ", ".join(_format(v) for v in value[:12]) + f", ... ({len(value)} values)]"
@@ -122,10 +129,8 @@ def write_index(
         parts.append(f"<h2>{html.escape(table_title)}</h2>")
         parts.append(_table(rows, header))
     parts.append("<h2>All numbers</h2>")
-    parts.append(_table(flatten(jsonable(summary)), ("key", "value")))
+    parts.append(_table(flatten(decode(jsonable(summary))), ("key", "value")))
     parts.append("</body></html>")
     path = folder / "index.html"
-    tmp = folder / ".index.html.tmp"
-    tmp.write_text("\n".join(parts))
-    os.replace(tmp, path)
+    atomic_write_text(path, "\n".join(parts))
     return path

@@ -14,7 +14,7 @@ def _seconds(ctx, param, value):
     """Click callback: '20', '20s' -> 20.0 seconds (None stays None)."""
     if value is None:
         return None
-    from engine.analysis.workflows import AnalysisError, parse_seconds
+    from engine.analysis.inputs import AnalysisError, parse_seconds
 
     try:
         return parse_seconds(value)
@@ -24,7 +24,7 @@ def _seconds(ctx, param, value):
 
 def _call(fn, *args, **kwargs):
     """Run a workflow; user errors become one line and exit code 2."""
-    from engine.analysis.workflows import AnalysisError
+    from engine.analysis.inputs import AnalysisError
 
     try:
         return fn(*args, **kwargs)
@@ -119,7 +119,7 @@ def register(cli: click.Group) -> None:
     @_THREADS
     def analyze(run_dir, genome, seconds, rho, rollouts, members, freeze_at, init_seeds, out, seed, threads):
         """Weight dynamics of a deployed genome: plasticity, PCA, convergence, Fourier, freeze, self-distance."""
-        from engine.analysis.workflows import analyze as run_analyze
+        from engine.analysis.commands import analyze as run_analyze
 
         summary = _call(
             run_analyze,
@@ -169,7 +169,7 @@ def register(cli: click.Group) -> None:
     @_THREADS
     def perturb(run_dir, mass, force, push_at, pendulum_x, seconds, out, genome, seed, threads):
         """A HalfCheetah genome runs into a heavy pendulum (or gets a push): recovery and weight return."""
-        from engine.analysis.workflows import perturb as run_perturb
+        from engine.analysis.commands import perturb as run_perturb
 
         if mass is None and force is None:
             mass = "50kg"
@@ -224,7 +224,7 @@ def register(cli: click.Group) -> None:
     @_THREADS
     def switch(run_dirs, at, seconds, init_range, out, seed, threads):
         """Start with RUN_A's coefficients, swap in RUN_B's, RUN_C's, ... at --at without resetting the weights."""
-        from engine.analysis.workflows import switch as run_switch
+        from engine.analysis.commands import switch as run_switch
 
         summary = _call(
             run_switch,
@@ -258,7 +258,7 @@ def register(cli: click.Group) -> None:
     @_THREADS
     def grid_report(grid_dir, members, rollouts, seconds, rho, out, seed, threads):
         """Convergence ratio over the M x f_hebb grid (top members x seeds x rollouts) beside the fitness."""
-        from engine.analysis.workflows import grid_report as run_grid_report
+        from engine.analysis.commands import grid_report as run_grid_report
 
         summary = _call(
             run_grid_report,
@@ -292,7 +292,7 @@ def register(cli: click.Group) -> None:
     @_THREADS
     def morph(run_dir, seeds, seconds, out, genome, seed, threads):
         """An Ant rule on AntMutilated none/FR/FL/RL/RR: mean return and 95 % CI, seen vs unseen."""
-        from engine.analysis.workflows import morph as run_morph
+        from engine.analysis.commands import morph as run_morph
 
         summary = _call(
             run_morph,
@@ -329,7 +329,7 @@ def register(cli: click.Group) -> None:
     @_THREADS
     def gait(run_dirs, rollouts, seconds, rho, out, seed, threads):
         """Go1 runs: mean foot air time vs forward velocity, each marked fixed point or limit cycle."""
-        from engine.analysis.workflows import gait as run_gait
+        from engine.analysis.commands import gait as run_gait
 
         summary = _call(
             run_gait,
@@ -363,7 +363,7 @@ def register(cli: click.Group) -> None:
     @_THREADS
     def render(run_dir, out, seconds, fps, width, height, genome, seed, threads):
         """Render the deployed genome with MuJoCo's offscreen renderer (EGL or OSMesa)."""
-        from engine.analysis.workflows import render as run_render
+        from engine.analysis.commands import render as run_render
 
         out = out or f"{run_dir}/render.gif"
         summary = _call(
