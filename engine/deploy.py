@@ -6,9 +6,10 @@
     traj.weights        # (N, T + 1, num_weights) float32: [:, 0] after reset, [:, t + 1] after step t
     traj.info["x_velocity"], traj.info["pendulum_contact"], ...   # (N, T) per-step task info
 
-A deployment is one batched pass, one simulation and one network per rollout, exactly as the
-engine's evaluator runs a rollout (normalize the observation with the frozen statistics, forward
-pass, clip, environment step; the Hebbian update runs inside the forward pass, every tau steps).
+A deployment is one batched pass, one simulation and one network per rollout, stepped by the
+same `engine.rollout.Rollout` as the evaluator's lanes (normalize the observation with the frozen
+statistics, forward pass, clip, environment step; the Hebbian update runs inside the forward pass,
+every tau steps).
 It ignores the tasks' 1000-step time limit: `steps` is whatever the experiment needs (the pendulum
 deployment is 50 s = 1000 steps at dt 0.05 s, the analyses' default 10 s = 200 steps).
 
@@ -34,14 +35,24 @@ from typing import Any
 import numpy as np
 
 import envs
+from engine.rollout import Rollout, StepSettings
 
-__all__ = ["Trajectory", "deploy", "deploy_run", "select_genomes", "task_dt", "seconds_to_steps"]
+__all__ = [
+    "Deployment",
+    "Trajectory",
+    "deploy",
+    "deploy_run",
+    "select_genomes",
+    "task_dt",
+    "seconds_to_steps",
+]
 
 #: `record` entries: what a deployment keeps besides rewards, termination flags and final info.
 RECORDABLE = ("weights", "actions", "rewards", "velocity", "info", "qpos")
 #: Per-step info keys recorded under "velocity" (when the task reports them).
 VELOCITY_KEYS = ("x_position", "x_velocity", "pendulum_contact", "pendulum_hit")
-EPISODE_MODES = ("stop", "reset", "ignore")
+#: What a deployment records unless told otherwise.
+DEFAULT_RECORD = ("weights", "actions", "rewards", "velocity")
 
 
 @dataclass
@@ -194,6 +205,44 @@ def _torso_body(model) -> int:
 # deployment
 
 
+@dataclass(frozen=True)
+class Deployment:
+    """What one deployment runs and records, besides the task, the network and the genomes."""
+
+    steps: int
+    """Control steps of every rollout."""
+    seeds: np.ndarray
+    """(N,) environment seeds, one per rollout."""
+    weight_seeds: np.ndarray
+    """(N,) seeds of the initial weights."""
+    record: tuple[str, ...] = DEFAULT_RECORD
+    """Among RECORDABLE: what is kept besides rewards, termination flags and final info."""
+    freeze_at: int | None = None
+    """From this step on the Hebbian updates are skipped (in the rollouts of freeze_mask)."""
+    freeze_mask: np.ndarray | None = None
+    """(N,) bool: the rollouts the freeze applies to; None: all."""
+    switch: tuple[tuple[int, Any], ...] = ()
+    """((step, genomes), ...): the coefficients swapped in before each step, weights kept."""
+    push: tuple[int, float] | None = None
+    """(step, fx): a force fx (N) along x on the torso during that step."""
+    initial_weights: Any = None
+    """None: the policy's own W0 range; a float r: U(-r, r); a list of (N, out, in) arrays."""
+
+    def __post_init__(self):
+        unknown = [r for r in self.record if r not in RECORDABLE]
+        if unknown:
+            raise ValueError(f"record entries must be among {', '.join(RECORDABLE)}; got {unknown}")
+        n = len(self.seeds)
+        if n < 1:
+            raise ValueError("seeds must hold at least one seed")
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1; got {self.steps}")
+        if self.weight_seeds.shape != (n,):
+            raise ValueError(f"weight_seeds must hold {n} seeds; got {self.weight_seeds.shape}")
+        if self.freeze_at is not None and not 0 <= self.freeze_at <= self.steps:
+            raise ValueError(f"freeze_at must be in [0, {self.steps}]; got {self.freeze_at}")
+
+
 def deploy(
     task_id: str,
     task_kwargs: dict | None,
@@ -203,7 +252,7 @@ def deploy(
     steps: int,
     seeds,
     action_clip: float = 1.0,
-    record: Sequence[str] = ("weights", "actions", "rewards", "velocity"),
+    record: Sequence[str] = DEFAULT_RECORD,
     freeze_at: int | None = None,
     switch: Sequence[tuple[int, Any]] | None = None,
     *,
@@ -229,29 +278,23 @@ def deploy(
         range r (U(-r, r)) or a list of (N, out, in) arrays.
     episode: after a termination, "stop" (the rollout stops: rewards 0, weights and actions NaN),
         "reset" (autoreset, the weights go on: the engine's task.episode = "reset"), or "ignore"
-        (keep stepping the terminated simulation).
+        (keep stepping the terminated simulation); see `engine.rollout`.
     """
-    record = tuple(record)
-    unknown = [r for r in record if r not in RECORDABLE]
-    if unknown:
-        raise ValueError(f"record entries must be among {', '.join(RECORDABLE)}; got {unknown}")
-    if episode not in EPISODE_MODES:
-        raise ValueError(f"episode must be one of {', '.join(EPISODE_MODES)}; got {episode!r}")
     seeds = np.asarray(seeds, np.int64).reshape(-1)
-    n = len(seeds)
-    if n < 1:
-        raise ValueError("seeds must hold at least one seed")
-    steps = int(steps)
-    if steps < 1:
-        raise ValueError(f"steps must be >= 1; got {steps}")
-    weight_seeds = seeds.copy() if weight_seeds is None else np.asarray(weight_seeds, np.int64).reshape(-1)
-    if weight_seeds.shape != (n,):
-        raise ValueError(f"weight_seeds must hold {n} seeds; got {weight_seeds.shape}")
+    plan = Deployment(
+        steps=int(steps),
+        seeds=seeds,
+        weight_seeds=seeds.copy() if weight_seeds is None else np.asarray(weight_seeds, np.int64).reshape(-1),
+        record=tuple(record),
+        freeze_at=None if freeze_at is None else int(freeze_at),
+        freeze_mask=freeze_mask,
+        switch=tuple(sorted(((int(s), g) for s, g in (switch or ())), key=lambda item: item[0])),
+        push=push,
+        initial_weights=initial_weights,
+    )
+    settings = StepSettings.frozen(obs_norm, action_clip=action_clip, episode=episode, obs_clip=obs_clip)
     task_kwargs = dict(task_kwargs or {})
-    switch = sorted(((int(s), g) for s, g in (switch or ())), key=lambda item: item[0])
-    if freeze_at is not None and not 0 <= int(freeze_at) <= steps:
-        raise ValueError(f"freeze_at must be in [0, {steps}]; got {freeze_at}")
-
+    n = len(seeds)
     pool = envs.make_pool(task_id, n, threads=threads, **task_kwargs)
     try:
         if not hasattr(policy, "step"):
@@ -263,26 +306,7 @@ def deploy(
             raise ValueError(f"policy has population {policy.population}, deployment has {n} rollouts")
         elif update_every is not None:
             policy.update_every = update_every
-        return _run(
-            pool,
-            policy,
-            genomes,
-            obs_norm,
-            steps,
-            seeds,
-            weight_seeds,
-            float(action_clip),
-            record,
-            freeze_at,
-            freeze_mask,
-            switch,
-            push,
-            obs_clip,
-            initial_weights,
-            episode,
-            task_id,
-            task_kwargs,
-        )
+        return _run(pool, policy, genomes, plan, settings, task_id, task_kwargs)
     finally:
         pool.close()
 
@@ -311,51 +335,31 @@ def _cached_policy(policy_config, obs_dim: int, act_dim: int, population: int, t
     return net
 
 
-def _run(
-    pool,
-    policy,
-    genomes,
-    obs_norm,
-    steps,
-    seeds,
-    weight_seeds,
-    action_clip,
-    record,
-    freeze_at,
-    freeze_mask,
-    switch,
-    push,
-    obs_clip,
-    initial_weights,
-    episode,
-    task_id,
-    task_kwargs,
-) -> Trajectory:
-    n, T = len(seeds), steps
+def _run(pool, policy, genomes, plan: Deployment, settings: StepSettings, task_id, task_kwargs) -> Trajectory:
+    n, T, record = len(plan.seeds), plan.steps, plan.record
     genome_size = getattr(policy, "genome_size", None)
     plastic = hasattr(policy, "weights") and hasattr(policy, "set_plastic")
-    if (freeze_at is not None) and not plastic:
+    if (plan.freeze_at is not None) and not plastic:
         raise ValueError("freeze_at needs a plastic policy (one with set_plastic)")
     if "weights" in record and not plastic:
         record = tuple(r for r in record if r != "weights")
     if hasattr(policy, "set_genomes"):
         policy.set_genomes(_broadcast_genomes(genomes, n, genome_size))
-    switch = [(s, _broadcast_genomes(g, n, genome_size)) for s, g in switch]
+    switch = [(s, _broadcast_genomes(g, n, genome_size)) for s, g in plan.switch]
     layer_shapes = tuple(tuple(s) for s in getattr(policy, "layer_shapes", ()))
-    init = _initial_weights(layer_shapes, weight_seeds, initial_weights) if plastic else None
+    init = _initial_weights(layer_shapes, plan.weight_seeds, plan.initial_weights) if plastic else None
     if hasattr(policy, "reset"):
         if init is not None:
             policy.reset(weights=init)
         else:
-            policy.reset(seed=weight_seeds)
+            policy.reset(seed=plan.weight_seeds)
     if plastic:
         policy.set_plastic(np.ones(n, bool))
-    if freeze_at is not None:
-        mask = np.ones(n, bool) if freeze_mask is None else np.asarray(freeze_mask, bool).reshape(n)
+    if plan.freeze_at is not None:
+        mask = np.ones(n, bool) if plan.freeze_mask is None else np.asarray(plan.freeze_mask, bool).reshape(n)
 
-    obs = pool.reset([int(s) for s in seeds]).copy()
-    dtype = getattr(policy, "np_dtype", np.float64)
-    policy_obs = np.zeros((n, pool.obs_dim), dtype)
+    rollout = Rollout(pool, policy)
+    rollout.start([int(s) for s in plan.seeds], settings)
     rewards = np.zeros((n, T))
     terminated = np.zeros((n, T), bool)
     alive_steps = np.zeros((n, T), bool)
@@ -371,39 +375,27 @@ def _run(
         qpos_rec[:, 0] = pool.sims.qpos
     info_rec: dict[str, np.ndarray] = {}
     info_keys = None  # decided at the first step
-    push_body = _torso_body(pool.models[0]) if push is not None else None
-    alive = np.ones(n, bool)
+    push_step = None if plan.push is None else int(plan.push[0])
+    push_body = _torso_body(pool.models[0]) if plan.push is not None else None
     pending_switch = list(switch)
+    everyone = np.arange(n)
 
     for t in range(T):
         while pending_switch and pending_switch[0][0] <= t:
             policy.set_genomes(pending_switch.pop(0)[1])
-        if freeze_at is not None and t == int(freeze_at):
+        if plan.freeze_at is not None and t == plan.freeze_at:
             policy.set_plastic(~mask)
-        if obs_norm is not None:
-            obs_norm.normalize(obs, clip=obs_clip or None, out=policy_obs)
-        else:
-            policy_obs[:] = obs
-        # in the policy's dtype, as the evaluator sends them (the control cost is computed in it)
-        actions = np.array(policy.step(policy_obs), dtype=dtype)
-        np.clip(actions, -action_clip, action_clip, out=actions)
-        live = None if alive.all() else np.flatnonzero(alive)
-        if push is not None and t == int(push[0]):
-            pool.sims.array("xfrc_applied")[:, push_body, 0] = float(push[1])
-        if live is None:
-            step_obs, reward, term = pool.step(actions)
-        elif len(live):
-            step_obs, reward, term = pool.step(actions[live], live)
-        if push is not None and t == int(push[0]):
+        if t == push_step:
+            pool.sims.array("xfrc_applied")[:, push_body, 0] = float(plan.push[1])
+        ids, reward, term = rollout.step()
+        if t == push_step:
             pool.sims.array("xfrc_applied")[:, push_body, 0] = 0.0
-        sel = np.arange(n) if live is None else live
-        if len(sel):
-            rewards[sel, t] = reward
-            terminated[sel, t] = term
-            obs[sel] = step_obs
-            alive_steps[sel, t] = True
-            if actions_rec is not None:
-                actions_rec[sel, t] = actions[sel]
+        sel = everyone if ids is None else ids
+        rewards[sel, t] = reward
+        terminated[sel, t] = term
+        alive_steps[sel, t] = True
+        if actions_rec is not None:
+            actions_rec[sel, t] = rollout.actions[sel]
         if weights_rec is not None:
             weights_rec[sel, t + 1] = _flat_weights(policy)[sel]
         if qpos_rec is not None:
@@ -423,14 +415,8 @@ def _run(
                     info_rec[k] = np.zeros((n, T), bool) if kind == "b" else np.full((n, T), np.nan)
             for k in info_keys:
                 info_rec[k][sel, t] = np.asarray(info[k])[sel]
-        ended = sel[np.asarray(term, bool)] if len(sel) else sel
-        if len(ended):
-            if episode == "reset":
-                obs[ended] = pool.reset(None, ids=ended)
-            elif episode == "stop":
-                alive[ended] = False
-                if not alive.any():
-                    break
+        if rollout.end_episodes(term):
+            break
 
     final = pool.info()
     final_info = {k: np.array(v) for k, v in final.items()}
@@ -438,7 +424,7 @@ def _run(
         task_id=task_id,
         task_kwargs=task_kwargs,
         dt=float(pool.dt),
-        seeds=seeds,
+        seeds=plan.seeds,
         rewards=rewards,
         terminated=terminated,
         alive=alive_steps,
@@ -449,11 +435,11 @@ def _run(
         final_info=final_info,
         qpos=qpos_rec,
         nonfinite=policy.nonfinite() if hasattr(policy, "nonfinite") else np.zeros(n, bool),
-        weight_seeds=weight_seeds,
+        weight_seeds=plan.weight_seeds,
         update_every=getattr(policy, "update_every", None),
-        freeze_at=None if freeze_at is None else int(freeze_at),
+        freeze_at=plan.freeze_at,
         switch_steps=tuple(s for s, _ in switch),
-        push_step=None if push is None else int(push[0]),
+        push_step=push_step,
     )
 
 

@@ -7,12 +7,13 @@ machines gives the same numbers.
 
 How it is fast (see README "Throughput"): the simulations are split into one *lane* per thread,
 each lane a contiguous block of simulations with its own env pool (one single-threaded
-`mujoco.batch.Batch`) and its own policy object. Each lane runs the whole rollout loop in its own
-Python thread (the caller's thread runs lane 0). The policy kernels, the observation
-normalization and the bookkeeping hold the GIL, MuJoCo's stepping releases it, so one lane's
-policy work overlaps the other lanes' physics and every core stays busy; a lane never waits for
-another until the rollouts end. Per step a lane does a fixed handful of numpy calls on
-preallocated buffers (no per-step allocation of population-sized arrays).
+`mujoco.batch.Batch`) and its own policy object. Each lane runs the whole rollout loop (the
+`engine.rollout.Rollout` step that deployments use too) in its own Python thread (the caller's
+thread runs lane 0). The policy kernels, the observation normalization and the bookkeeping hold
+the GIL, MuJoCo's stepping releases it, so one lane's policy work overlaps the other lanes' physics
+and every core stays busy; a lane never waits for another until the rollouts end. Per step a lane
+does a fixed handful of numpy calls on preallocated buffers (no per-step allocation of
+population-sized arrays).
 
 Every number of a simulation depends only on that simulation (the batch and the kernels compute
 each simulation and individual alone), so returns and fitness are bit-identical at any thread
@@ -33,6 +34,7 @@ import kernels
 from engine import config as cfg
 from engine.normalization import RunningNorm
 from engine.policies import build_policy
+from engine.rollout import Rollout, StepSettings
 
 _ENV_STREAM, _WEIGHT_STREAM = 0, 1
 
@@ -226,19 +228,6 @@ def lane_bounds(num_sims: int, threads: int) -> list[tuple[int, int]]:
     return [(int(start), int(stop)) for start, stop in zip(bounds[:-1], bounds[1:])]
 
 
-@dataclass
-class _Frozen:
-    """What every lane reads during one evaluate call (the normalizer is frozen meanwhile)."""
-
-    steps: int
-    clip: float
-    episode_mode: str
-    normalize: bool
-    norm_mean: np.ndarray
-    norm_std: np.ndarray
-    obs_clip: float | None
-
-
 class _Lane:
     """Simulations [start, stop): an env pool with one physics thread and a policy of their own."""
 
@@ -251,12 +240,8 @@ class _Lane:
         self.policy = build_policy(
             config.policy, self.obs_dim, self.act_dim, n, threads=1, update_every=self.update_every
         )
-        dtype = self.policy.np_dtype
-        self.obs = np.zeros((n, self.obs_dim))
-        self.policy_obs = np.zeros((n, self.obs_dim), dtype)
-        self.actions = np.zeros((n, self.act_dim), dtype)
+        self.rollout = Rollout(self.pool, self.policy)
         self.returns = np.zeros(n)
-        self.alive = np.ones(n, bool)
         self.seen = _ObsAccumulator(n, self.obs_dim)
         self.env_steps = 0
         self._warm_up()
@@ -271,65 +256,37 @@ class _Lane:
         policy = self.policy
         policy.set_genomes(np.zeros((self.n, policy.genome_size)))
         policy.reset(seed=0)
-        policy.step(self.policy_obs, out=self.actions)
+        policy.step(self.rollout.policy_obs, out=self.rollout.actions)
         policy.nonfinite()
 
     def close(self) -> None:
         self.pool.close()
         self.policy.close()
 
-    def run(self, genomes: np.ndarray, env_seeds: np.ndarray, weight_seeds: np.ndarray, frozen: _Frozen) -> None:
+    def run(
+        self, genomes: np.ndarray, env_seeds: np.ndarray, weight_seeds: np.ndarray, settings: StepSettings, steps: int
+    ) -> None:
         """One rollout of every simulation of the lane; results stay in the lane's buffers."""
-        policy, pool, seen = self.policy, self.pool, self.seen
-        obs, policy_obs, actions, returns, alive = self.obs, self.policy_obs, self.actions, self.returns, self.alive
-        policy.set_genomes(genomes)
-        policy.reset(seed=weight_seeds)
-        obs[...] = pool.reset(env_seeds)
+        rollout, seen, returns = self.rollout, self.seen, self.returns
+        self.policy.set_genomes(genomes)
+        self.policy.reset(seed=weight_seeds)
+        obs = rollout.start(env_seeds, settings)
         seen.start(obs)
         returns.fill(0.0)
-        alive.fill(True)
-        clip, reset_mode = frozen.clip, frozen.episode_mode == "reset"
-        mean, std, obs_clip = frozen.norm_mean, frozen.norm_std, frozen.obs_clip
-        env_steps, live = 0, None
-        for _ in range(frozen.steps):
+        for _ in range(steps):
+            live = rollout.live
             if live is None:
                 seen.add(obs)
             else:
                 seen.add_live(obs, live)
-            # RunningNorm.normalize with the generation's frozen mean and std, the same operations
-            if frozen.normalize:
-                np.subtract(obs, mean, out=policy_obs, casting="same_kind")
-                np.divide(policy_obs, std, out=policy_obs, casting="same_kind")
-                if obs_clip is not None:
-                    np.clip(policy_obs, -obs_clip, obs_clip, out=policy_obs)
-            else:
-                np.copyto(policy_obs, obs, casting="same_kind")
-            policy.step(policy_obs, out=actions)
-            np.clip(actions, -clip, clip, out=actions)
-            if live is None:
-                step_obs, reward, terminated = pool.step(actions)
-                env_steps += self.n
+            ids, reward, terminated = rollout.step()
+            if ids is None:
                 returns += reward
-                obs[...] = step_obs
-                if not terminated.any():
-                    continue
-                ended = np.flatnonzero(terminated)
             else:
-                step_obs, reward, terminated = pool.step(actions[live], live)
-                env_steps += len(live)
-                returns[live] += reward
-                obs[live] = step_obs
-                if not terminated.any():
-                    continue
-                ended = live[terminated]
-            if reset_mode:
-                obs[ended] = pool.reset(None, ids=ended)  # each env's generator continues
-            else:
-                alive[ended] = False
-                live = np.flatnonzero(alive)
-                if len(live) == 0:
-                    break
-        self.env_steps = env_steps
+                returns[ids] += reward
+            if rollout.end_episodes(terminated):
+                break
+        self.env_steps = rollout.env_steps
 
 
 class Evaluator:
@@ -388,20 +345,17 @@ class Evaluator:
         weight_generation = generation if config.init_weights == "per-rollout" else None
         env_seeds = rollout_seeds(config.seed, generation, individuals, repeats, _ENV_STREAM)
         weight_seeds = rollout_seeds(config.seed, weight_generation, individuals, repeats, _WEIGHT_STREAM)
-        frozen = _Frozen(
-            steps=config.task.steps,
-            clip=config.task.action_clip,
-            episode_mode=config.task.episode,
-            normalize=config.obs_norm,
-            norm_mean=obs_norm.mean,
-            norm_std=obs_norm.std,
-            obs_clip=config.obs_clip or None,
+        settings = StepSettings.frozen(
+            obs_norm if config.obs_norm else None,
+            action_clip=config.task.action_clip,
+            episode=config.task.episode,
+            obs_clip=config.obs_clip,
         )
 
         def lane_args(lane: _Lane):
             sims = slice(lane.start, lane.stop)
             rows = genomes[sims] if repeats == 1 else genomes[np.arange(lane.start, lane.stop) // repeats]
-            return rows, env_seeds[sims], weight_seeds[sims], frozen
+            return rows, env_seeds[sims], weight_seeds[sims], settings, config.task.steps
 
         futures = [self._executor.submit(lane.run, *lane_args(lane)) for lane in self.lanes[1:]]
         try:
