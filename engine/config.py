@@ -16,6 +16,8 @@ from typing import Any
 
 import tomllib
 
+from engine.rollout import TRAINING_EPISODE_MODES
+
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 
@@ -40,7 +42,7 @@ class TaskConfig:
 @dataclass
 class PolicyConfig:
     kind: str = "hebbian"
-    """Controller: "hebbian" (HNN/HAN), "static" (directly evolved MLP) or "gru"."""
+    """Controller: a policy kind of `engine.policies`: "hebbian" (HNN/HAN), "static" (evolved MLP), "gru"."""
     hidden: int = 16
     """Hidden units (one hidden layer; the GRU's state size); 0: match the HAN's parameter count."""
     normalization: str = "max"
@@ -109,13 +111,12 @@ class EvolveConfig:
     """Name of the preset this config came from (A-E, static, static-bias, gru), for the record."""
 
 
-CONDITIONS = ("A", "B", "C", "D", "E", "static", "static-bias", "gru")
-EPISODE_MODES = ("stop", "reset")
 INIT_WEIGHT_MODES = ("per-rollout", "per-slot")
-POLICY_KINDS = ("hebbian", "static", "gru")
-NORMALIZATIONS = ("max", "none", "clip", "oja")
-RULES = ("eta_abcd", "abcd")
-DTYPES = ("float32", "float64")
+
+
+def conditions() -> tuple[str, ...]:
+    """The named presets: one file each in configs/conditions/ (A-E, static, static-bias, gru, ...)."""
+    return tuple(sorted(path.stem for path in (CONFIG_DIR / "conditions").glob("*.toml")))
 
 
 # -- generic dataclass <-> dict ----------------------------------------------------------------
@@ -218,8 +219,7 @@ def task_file(task_id: str) -> Path | None:
 
 
 def condition_file(name: str) -> Path:
-    if name not in CONDITIONS:
-        raise ConfigError(f"condition must be one of {', '.join(CONDITIONS)}; got {name!r}")
+    _check_choice("condition", name, conditions())
     return CONFIG_DIR / "conditions" / f"{name}.toml"
 
 
@@ -263,18 +263,20 @@ def _check_min(key: str, value, minimum) -> None:
 
 def validate(config: EvolveConfig) -> EvolveConfig:
     import envs  # the registry of task ids
+    from engine.policies import POLICY_KINDS
+    from kernels._common import DTYPES, NORMALIZATIONS, RULES
 
     if config.task.id not in envs.TASKS:
         raise ConfigError(f"task.id must be one of {', '.join(sorted(envs.TASKS))}; got {config.task.id!r}")
-    _check_choice("task.episode", config.task.episode, EPISODE_MODES)
+    _check_choice("task.episode", config.task.episode, TRAINING_EPISODE_MODES)
     _check_min("task.steps", config.task.steps, 1)
     if not config.task.action_clip > 0:
         raise ConfigError(f"task.action_clip must be > 0; got {config.task.action_clip!r}")
     policy = config.policy
-    _check_choice("policy.kind", policy.kind, POLICY_KINDS)
+    _check_choice("policy.kind", policy.kind, tuple(POLICY_KINDS))
     _check_choice("policy.normalization", policy.normalization, NORMALIZATIONS)
     _check_choice("policy.rule", policy.rule, RULES)
-    _check_choice("policy.dtype", policy.dtype, DTYPES)
+    _check_choice("policy.dtype", policy.dtype, tuple(DTYPES))
     _check_min("policy.hidden", policy.hidden, 0)
     _check_min("policy.window", policy.window, 1)
     _check_min("policy.update_every", policy.update_every, 1)
@@ -300,7 +302,7 @@ def validate(config: EvolveConfig) -> EvolveConfig:
     _check_min("obs_clip", config.obs_clip, 0.0)
     _check_choice("init_weights", config.init_weights, INIT_WEIGHT_MODES)
     if config.condition:
-        _check_choice("condition", config.condition, CONDITIONS)
+        _check_choice("condition", config.condition, conditions())
     from engine import strategies
 
     try:

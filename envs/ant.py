@@ -76,6 +76,8 @@ class Ant(Task):
     """
 
     task_id = "Ant-v5"
+    robot_task = "Ant-v5"
+    morphology_variant = "han/AntMutilated-v0"
     Config = AntConfig
     derived_fields = ("xpos", "cfrc_ext")
 

@@ -94,6 +94,8 @@ class AntMutilated(Ant):
     """
 
     task_id = "han/AntMutilated-v0"
+    morphologies = LEGS
+    morphology_keywords = ("leg", "legs")
     Config = AntMutilatedConfig
     max_episode_steps = 500
 

@@ -106,6 +106,10 @@ class Go1Walk(Task):
     """
 
     task_id = "han/Go1Walk-v0"
+    robot_task = "han/Go1Walk-v0"
+    feet = FEET
+    #: the paper judges Go1 gaits with rho 0.4
+    convergence_rho = 0.4
     Config = Go1WalkConfig
     max_episode_steps = 1000
     derived_fields = ("sensordata", "actuator_force")

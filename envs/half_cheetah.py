@@ -93,6 +93,8 @@ class HalfCheetah(Task):
     """
 
     task_id = "HalfCheetah-v5"
+    robot_task = "HalfCheetah-v5"
+    pendulum_variant = "han/PendulumCheetah-v0"
     Config = HalfCheetahConfig
 
     def compile(self, xml: str) -> mujoco.MjModel:

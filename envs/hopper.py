@@ -62,6 +62,7 @@ class Hopper(Task):
     """
 
     task_id = "Hopper-v5"
+    robot_task = "Hopper-v5"
     Config = HopperConfig
 
     def observation_size(self, model):

@@ -50,6 +50,7 @@ class Swimmer(Task):
     """
 
     task_id = "Swimmer-v5"
+    robot_task = "Swimmer-v5"
     Config = SwimmerConfig
 
     def observation_size(self, model):

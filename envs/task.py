@@ -140,6 +140,22 @@ class Task:
     #: MjData outputs (besides qpos, qvel, ctrl, time) that the task reads; bound once by the pool.
     derived_fields: ClassVar[tuple[str, ...]] = ()
 
+    # What the task is, for the analyses (they look it up here, never from task ids):
+    #: the stock task of this robot (variants of a robot share its genomes' shapes and settings).
+    robot_task: ClassVar[str] = ""
+    #: the task that hangs heavy pendulums in this robot's path (`run.py perturb`), if any.
+    pendulum_variant: ClassVar[str | None] = None
+    #: the task with this robot's damaged morphologies (`run.py morph`), if any.
+    morphology_variant: ClassVar[str | None] = None
+    #: a morphology variant's damaged morphologies, and its keywords that pick one per simulation
+    #: (one for all, a list spread over the simulations)
+    morphologies: ClassVar[tuple[str, ...]] = ()
+    morphology_keywords: ClassVar[tuple[str, str]] = ("", "")
+    #: feet whose air time the task reports at the end of an episode (`run.py gait`).
+    feet: ClassVar[tuple[str, ...]] = ()
+    #: the paper's threshold factor rho of the fixed-point criterion for this task.
+    convergence_rho: ClassVar[float] = 0.9
+
     def __init__(self, config: Any = None, **kwargs: Any):
         if config is None:
             config = self.default_config()

@@ -63,6 +63,7 @@ class Walker2d(Hopper):
     """
 
     task_id = "Walker2d-v5"
+    robot_task = "Walker2d-v5"
     Config = Walker2dConfig
 
     def _healthy(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:

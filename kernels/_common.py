@@ -12,6 +12,23 @@ RULES = ("eta_abcd", "abcd")
 INIT_WEIGHT_RANGE = 0.1
 
 
+def hebbian_genome_size(sizes, rule: str = "eta_abcd") -> int:
+    """Evolved numbers of a Hebbian MLP: A, B, C, D (and eta for rule "eta_abcd") per weight."""
+    per_weight = 5 if rule == "eta_abcd" else 4
+    return per_weight * sum(n_in * n_out for n_in, n_out in zip(sizes[:-1], sizes[1:]))
+
+
+def static_genome_size(sizes, bias: bool = False) -> int:
+    """Weights (and biases) of a static MLP."""
+    return sum(n_in * n_out + (n_out if bias else 0) for n_in, n_out in zip(sizes[:-1], sizes[1:]))
+
+
+def gru_genome_size(sizes) -> int:
+    """Parameters of a GRU cell with a tanh read-out; sizes = (obs_dim, hidden, act_dim)."""
+    n, H, m = sizes
+    return 3 * H * n + 3 * H * H + 3 * H + m * H + m
+
+
 def check_choice(name: str, value, allowed: Sequence[str]) -> str:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}; got {value!r}")

@@ -3,7 +3,7 @@
 import numpy as np
 import taichi as ti
 
-from ._common import as_batch, check_positive_int
+from ._common import as_batch, check_positive_int, gru_genome_size
 from ._taichi_base import TaichiPolicy, fast_tanh, individual, is_nonfinite
 
 
@@ -22,6 +22,9 @@ class GRUPolicy(TaichiPolicy):
     17 (HalfCheetah, Walker2d) give the paper's counts 782, 1137 and 1893.
     """
 
+    #: genome_size of a cell of sizes (obs_dim, hidden, act_dim), without building one
+    count_parameters = staticmethod(gru_genome_size)
+
     def __init__(self, obs_dim, hidden, act_dim, population=1, dtype="float32", threads=None):
         super().__init__(population, dtype, threads)
         self.obs_dim = check_positive_int("obs_dim", obs_dim)
@@ -29,7 +32,7 @@ class GRUPolicy(TaichiPolicy):
         self.act_dim = check_positive_int("act_dim", act_dim)
         H, n, m = self.hidden, self.obs_dim, self.act_dim
         self.sizes = (n, H, m)
-        self.genome_size = 3 * H * n + 3 * H * H + 3 * H + m * H + m
+        self.genome_size = gru_genome_size(self.sizes)
         self._begin_fields()
         self._params = self._field(self.ti_dtype, (self.population, self.genome_size))
         self._h = self._field(self.ti_dtype, (self.population, H))

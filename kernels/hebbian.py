@@ -12,6 +12,7 @@ from ._common import (
     check_init_range,
     check_positive_int,
     check_sizes,
+    hebbian_genome_size,
     initial_weights,
     split_layers,
 )
@@ -51,6 +52,9 @@ class HebbianMLP(TaichiPolicy):
     `nonfinite()` and their weights frozen; the others are unaffected.
     """
 
+    #: genome_size of a net of these sizes (and rule), without building one
+    count_parameters = staticmethod(hebbian_genome_size)
+
     def __init__(
         self,
         sizes=(17, 16, 6),
@@ -79,7 +83,7 @@ class HebbianMLP(TaichiPolicy):
         self.layer_shapes = [(o, i) for i, o in zip(self.sizes[:-1], self.sizes[1:])]
         self.num_coefficients = 5 if self.rule == "eta_abcd" else 4
         self.num_weights = sum(o * i for o, i in self.layer_shapes)
-        self.genome_size = self.num_coefficients * self.num_weights
+        self.genome_size = hebbian_genome_size(self.sizes, self.rule)
         self.num_units = sum(self.sizes)
 
         # Static per-layer layout: (inputs, outputs, first input unit, first output unit, first weight).

@@ -19,7 +19,10 @@ from ._common import (
     check_init_range,
     check_positive_int,
     check_sizes,
+    gru_genome_size,
+    hebbian_genome_size,
     initial_weights,
+    static_genome_size,
 )
 
 
@@ -51,7 +54,7 @@ class ReferenceHebbianMLP:
         self.eta = float(eta)
         self.layer_shapes = [(o, i) for i, o in zip(self.sizes[:-1], self.sizes[1:])]
         self.num_coefficients = 5 if self.rule == "eta_abcd" else 4
-        self.genome_size = self.num_coefficients * sum(o * i for o, i in self.layer_shapes)
+        self.genome_size = hebbian_genome_size(self.sizes, self.rule)
         P = self.population
         self.coefficients = [np.zeros((self.num_coefficients, P, o, i), self.dtype) for o, i in self.layer_shapes]
         self.plastic = np.ones(P, bool)
@@ -138,7 +141,7 @@ class ReferenceStaticMLP:
         self.bias = bool(bias)
         self.dtype = DTYPES[check_choice("dtype", dtype, tuple(DTYPES))]
         self.layer_shapes = [(o, i) for i, o in zip(self.sizes[:-1], self.sizes[1:])]
-        self.genome_size = sum(o * i + (o if self.bias else 0) for o, i in self.layer_shapes)
+        self.genome_size = static_genome_size(self.sizes, self.bias)
         self.nonfinite = np.zeros(self.population, bool)
         self.set_genomes(np.zeros((self.population, self.genome_size)))
 
@@ -175,7 +178,7 @@ class ReferenceGRUPolicy:
         self.population = check_positive_int("population", population)
         self.dtype = DTYPES[check_choice("dtype", dtype, tuple(DTYPES))]
         H, n, m = self.hidden, self.obs_dim, self.act_dim
-        self.genome_size = 3 * H * n + 3 * H * H + 3 * H + m * H + m
+        self.genome_size = gru_genome_size((n, H, m))
         self.nonfinite = np.zeros(self.population, bool)
         self.set_genomes(np.zeros((self.population, self.genome_size)))
         self.reset()

@@ -3,7 +3,7 @@
 import numpy as np
 import taichi as ti
 
-from ._common import as_batch, check_sizes
+from ._common import as_batch, check_sizes, static_genome_size
 from ._taichi_base import TaichiPolicy, fast_tanh, individual, is_nonfinite
 
 
@@ -18,6 +18,9 @@ class StaticMLP(TaichiPolicy):
     that the engine can treat every policy alike.
     """
 
+    #: genome_size of a net of these sizes (and bias), without building one
+    count_parameters = staticmethod(static_genome_size)
+
     def __init__(self, sizes=(17, 80, 6), population=1, bias=False, dtype="float32", threads=None):
         super().__init__(population, dtype, threads)
         self.sizes = check_sizes(sizes)
@@ -29,7 +32,7 @@ class StaticMLP(TaichiPolicy):
             unit += n_in
             param += n_out * n_in + (n_out if self.bias else 0)
         self._layout = tuple(layout)
-        self.genome_size = param
+        self.genome_size = static_genome_size(self.sizes, self.bias)
         self._begin_fields()
         self._params = self._field(self.ti_dtype, (self.population, self.genome_size))
         self._act = self._field(self.ti_dtype, (self.population, sum(self.sizes)))

@@ -313,3 +313,18 @@ def test_baseline_presets_match_the_papers_parameter_counts(task, obs, act, stat
 def test_baselines_evolve_end_to_end(condition, tmp_path):
     summary = evolve(small_config(condition=condition, generations=2), tmp_path / condition)
     assert summary["finished"] and summary["best_fitness"] is not None
+
+
+@pytest.mark.parametrize("kind", ["hebbian", "static", "gru"])
+def test_every_policy_kind_is_registered_and_builds_the_genome_size_it_reports(kind):
+    from engine.policies import POLICY_KINDS, build_policy, genome_size
+
+    assert set(POLICY_KINDS) == {"hebbian", "static", "gru"}
+    for bias in (False, True):
+        policy = cfg.PolicyConfig(kind=kind, hidden=0, bias=bias)
+        net = build_policy(policy, 11, 3, population=2, threads=1)
+        try:
+            assert net.genome_size == genome_size(policy, 11, 3)
+            assert net.genome_size == POLICY_KINDS[kind].count_parameters(policy, tuple(net.sizes))
+        finally:
+            net.close()

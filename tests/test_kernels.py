@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import kernels
+from kernels._common import NORMALIZATIONS
 from kernels.reference import ReferenceGRUPolicy, ReferenceHebbianMLP, ReferenceStaticMLP
 
-NORMALIZATIONS = ["max", "none", "clip", "oja"]
 ODD_POPULATION = 7
 NETS = {"two-layer": (5, 4, 3), "three-layer": (6, 5, 4, 2)}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium
@@ -282,3 +283,20 @@ def test_gymnasium_make_passes_task_kwargs():
     _, _, _, _, info = env.step(np.zeros(6, np.float32))
     np.testing.assert_allclose(info["pendulum_pos"][:, 0], [5.0, 7.0], atol=1e-6)
     env.close()
+
+
+def test_task_traits_name_registered_tasks():
+    # the analyses find a task's variants, feet and rho on its class; each must be consistent
+    for task_id, cls in envs.TASKS.items():
+        assert cls.robot_task in envs.TASKS, task_id
+        for variant in (cls.pendulum_variant, cls.morphology_variant):
+            assert variant is None or variant in envs.TASKS, (task_id, variant)
+        if cls.morphology_variant:
+            variant = envs.TASKS[cls.morphology_variant]
+            one, several = variant.morphology_keywords
+            fields = {f.name for f in dataclasses.fields(variant.Config)}
+            assert variant.morphologies and {one, several} <= fields
+        assert 0 < cls.convergence_rho < 1
+    assert envs.TASKS["han/VelocityCheetah-v0"].pendulum_variant == "han/PendulumCheetah-v0"
+    assert envs.TASKS["han/Go1Walk-v0"].feet and envs.TASKS["han/Go1Walk-v0"].convergence_rho == 0.4
+    assert envs.TASKS["Ant-v5"].morphology_variant == "han/AntMutilated-v0"

@@ -15,7 +15,6 @@ both).
 
 from .dynamics import (
     DEFAULT_RHO,
-    GO1_RHO,
     convergence_ratio,
     convergence_verdict,
     distance_to,
@@ -33,7 +32,6 @@ from .spectra import dominant_frequencies, dominant_frequency, spectrum
 
 __all__ = [
     "DEFAULT_RHO",
-    "GO1_RHO",
     "convergence_ratio",
     "convergence_verdict",
     "distance_to",

@@ -22,9 +22,8 @@ __all__ = [
     "distance_to",
 ]
 
-#: The paper's threshold factor for the Gymnasium table; 0.4 for Go1.
+#: The paper's threshold factor for the Gymnasium table (each task's own is `Task.convergence_rho`).
 DEFAULT_RHO = 0.9
-GO1_RHO = 0.4
 EARLY_FRACTION = 0.05
 
 

@@ -13,12 +13,13 @@ from typing import Any
 
 from engine import deploy as dep
 
-from .dynamics import DEFAULT_RHO, GO1_RHO, convergence_verdict, total_plasticity
+from .dynamics import convergence_verdict, total_plasticity
 
 __all__ = [
     "AnalysisError",
     "default_rho",
     "genome_choice",
+    "is_plastic",
     "load",
     "out_dir",
     "parse_mass",
@@ -30,10 +31,10 @@ __all__ = [
     "run_path",
     "run_tau",
     "select",
+    "task_of",
+    "tasks_with",
     "rollout_verdicts",
 ]
-
-GO1_TASK = "han/Go1Walk-v0"
 
 
 class AnalysisError(ValueError):
@@ -134,10 +135,17 @@ def parse_seconds(text) -> float:
     return parse_times(text if not isinstance(text, (int, float)) else str(text))[0]
 
 
+def is_plastic(run) -> bool:
+    """The run's policy kind changes its weights during a rollout (see `engine.policies`)."""
+    from engine.policies import policy_kind
+
+    return policy_kind(run.config.policy).plastic
+
+
 def require_plastic(run, command: str) -> None:
-    kind = run.config.policy.kind
-    if kind != "hebbian":
-        raise AnalysisError(f"{command} analyses plastic weights; this run's policy is {kind!r}, not 'hebbian'")
+    if not is_plastic(run):
+        kind = run.config.policy.kind
+        raise AnalysisError(f"{command} analyses plastic weights; this run's policy {kind!r} is not plastic")
 
 
 def genome_choice(genome) -> Any:
@@ -167,8 +175,25 @@ def run_tau(run) -> int:
     return update_every(run.config.policy, dep.task_dt(run.config.task.id, dict(run.config.task.kwargs)))
 
 
+def task_of(run):
+    """The task class of a run (what the analyses ask about a task: its variants, feet, rho)."""
+    import envs
+
+    return envs.task_class(run.config.task.id)
+
+
+def tasks_with(trait: str) -> list[str]:
+    """The registered task ids whose class has a truthy `trait` (for error messages)."""
+    import envs
+
+    return sorted(task_id for task_id, cls in envs.TASKS.items() if getattr(cls, trait))
+
+
 def default_rho(task_id: str) -> float:
-    return GO1_RHO if task_id == GO1_TASK else DEFAULT_RHO
+    """The paper's rho for the task (0.9 for the Gymnasium table, 0.4 for Go1)."""
+    import envs
+
+    return envs.task_class(task_id).convergence_rho
 
 
 def rollout_verdicts(traj, rho: float, tau: int, rows=None) -> list[dict]:

@@ -318,7 +318,12 @@ def register(cli: click.Group) -> None:
     @click.option(
         "--seconds", default=None, callback=_seconds, help="Rollout length (s) [default: the runs' task.steps]."
     )
-    @click.option("--rho", type=float, default=0.4, show_default=True)
+    @click.option(
+        "--rho",
+        type=float,
+        default=None,
+        help="Threshold factor of the fixed-point criterion [default: the task's, 0.4 for Go1].",
+    )
     @click.option(
         "--out",
         type=click.Path(file_okay=False),

@@ -11,40 +11,46 @@ from engine import deploy as dep
 
 from .. import figures as figs
 from ..dynamics import (
-    GO1_RHO,
     convergence_ratio,
 )
 from ..inputs import (
     AnalysisError,
+    default_rho,
+    is_plastic,
     load,
     rollout_verdicts,
     run_name,
     run_path,
     run_tau,
     select,
+    task_of,
+    tasks_with,
 )
 from ..report import Report
-
-GO1_TASK = "han/Go1Walk-v0"
 
 
 def gait(
     runs: Sequence,
     rollouts: int = 5,
     seconds: float | None = None,
-    rho: float = GO1_RHO,
+    rho: float | None = None,
     seed: int = 0,
     out=None,
     *,
     threads: int | None = None,
 ) -> dict:
-    """`python run.py gait RUN_DIR...`: Go1 runs, mean foot air time vs forward velocity, attractor kind."""
+    """`python run.py gait RUN_DIR...`: Go1 runs, mean foot air time vs forward velocity, attractor kind
+    (rho: the fixed-point criterion's factor; default the task's, 0.4 for Go1)."""
     loaded = [load(r) for r in runs]
     if not loaded:
         raise AnalysisError("gait needs at least one run")
     for r in loaded:
-        if r.config.task.id != GO1_TASK:
-            raise AnalysisError(f"gait needs Go1 runs ({GO1_TASK}); {run_name(r)} is {r.config.task.id!r}")
+        if not task_of(r).feet:
+            raise AnalysisError(
+                f"gait needs runs of a legged task that reports foot air time ({', '.join(tasks_with('feet'))}); "
+                f"{run_name(r)} is {r.config.task.id!r}"
+            )
+    rho = default_rho(loaded[0].config.task.id) if rho is None else float(rho)
     if out is None:
         base = run_path(loaded[0])
         if base is None:
@@ -53,7 +59,7 @@ def gait(
     entries = []
     for r in loaded:
         kw = {"steps": None} if seconds is None else {"seconds": seconds}
-        plastic = r.config.policy.kind == "hebbian"
+        plastic = is_plastic(r)
         record = ("weights", "rewards", "velocity") if plastic else ("rewards", "velocity")
         traj = dep.deploy_run(
             r, select(r, "best"), seeds=np.arange(rollouts) + seed, record=record, threads=threads, **kw

@@ -17,11 +17,10 @@ from ..inputs import (
     out_dir,
     run_name,
     select,
+    task_of,
+    tasks_with,
 )
 from ..report import Report
-
-ANT_TASKS = ("Ant-v5", "han/AntMutilated-v0")
-ANT_LEGS = ("none", "FR", "FL", "RL", "RR")
 
 
 def morph(
@@ -34,37 +33,43 @@ def morph(
     *,
     threads: int | None = None,
 ) -> dict:
-    """`python run.py morph RUN_DIR`: AntMutilated none/FR/FL/RL/RR x seeds, mean return with 95 % CI."""
+    """`python run.py morph RUN_DIR`: the robot's morphology variant (AntMutilated none/FR/FL/RL/RR) x
+    seeds, mean return with 95 % CI."""
     run = load(run)
     import envs
 
-    if run.config.task.id not in ANT_TASKS:
+    variant = task_of(run).morphology_variant
+    if variant is None:
         raise AnalysisError(
-            f"morph needs an Ant run (Ant-v5 or han/AntMutilated-v0); this run's task is {run.config.task.id!r}"
+            "morph needs a run of a robot with damaged-morphology variants "
+            f"({', '.join(tasks_with('morphology_variant'))}); this run's task is {run.config.task.id!r}"
         )
+    variant_class, legs = envs.task_class(variant), envs.task_class(variant).morphologies
     if seeds < 1:
         raise AnalysisError("--seeds must be >= 1")
     which = genome_choice(genome)
     genome_vec = select(run, which)
-    # the run's task settings in full (its own defaults included), as AntMutilated keywords
-    base = dataclasses.asdict(envs.TASKS[run.config.task.id].Config())
+    # the run's task settings in full (its own defaults included), as the variant's keywords, less the
+    # ones that pick the morphology, which the deployment sets
+    one, several = variant_class.morphology_keywords
+    base = dataclasses.asdict(task_of(run).Config())
     base.update(dict(run.config.task.kwargs))
-    fields = {f.name for f in dataclasses.fields(envs.TASKS["han/AntMutilated-v0"].Config)}
-    kwargs = {k: v for k, v in base.items() if k in fields and k not in ("leg", "legs")}
-    if run.config.task.id == "han/AntMutilated-v0":
-        trained = run.config.task.kwargs.get("legs") or [run.config.task.kwargs.get("leg", "none")]
+    fields = {f.name for f in dataclasses.fields(variant_class.Config)}
+    kwargs = {k: v for k, v in base.items() if k in fields and k not in (one, several)}
+    if run.config.task.id == variant:
+        trained = run.config.task.kwargs.get(several) or [run.config.task.kwargs.get(one, legs[0])]
     else:
-        trained = ["none"]
-    kwargs["legs"] = list(ANT_LEGS)
+        trained = [legs[0]]  # the intact body
+    kwargs[several] = list(legs)
     folder = out_dir(out, run, "morph")
     kw = {"steps": None} if seconds is None else {"seconds": seconds}
-    n = len(ANT_LEGS) * seeds
-    env_seeds = seed + np.arange(n) // len(ANT_LEGS)  # sim i: leg i % 5, seed i // 5
+    n = len(legs) * seeds
+    env_seeds = seed + np.arange(n) // len(legs)  # sim i: leg i % 5, seed i // 5
     traj = dep.deploy_run(
         run,
         np.repeat(genome_vec, n, axis=0),
         seeds=env_seeds,
-        task_id="han/AntMutilated-v0",
+        task_id=variant,
         task_kwargs=kwargs,
         record=("rewards", "velocity"),
         threads=threads,
@@ -72,8 +77,8 @@ def morph(
     )
     returns = traj.returns()
     variants = []
-    for v, leg in enumerate(ANT_LEGS):
-        r = returns[v :: len(ANT_LEGS)]
+    for v, leg in enumerate(legs):
+        r = returns[v :: len(legs)]
         ci = mean_ci(r)
         variants.append(
             {
@@ -81,7 +86,7 @@ def morph(
                 "seen": leg in trained,
                 **ci,
                 "returns": r,
-                "mean_steps": float(traj.lengths[v :: len(ANT_LEGS)].mean()),
+                "mean_steps": float(traj.lengths[v :: len(legs)].mean()),
             }
         )
     seen = [v for v in variants if v["seen"]]
@@ -101,7 +106,7 @@ def morph(
     summary = {
         "command": "morph",
         "run": run_name(run),
-        "task": "han/AntMutilated-v0",
+        "task": variant,
         "task_kwargs": kwargs,
         "trained_legs": trained,
         "genome": which,

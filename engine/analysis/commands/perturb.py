@@ -26,10 +26,10 @@ from ..inputs import (
     run_name,
     run_tau,
     select,
+    task_of,
+    tasks_with,
 )
 from ..report import Report
-
-HALFCHEETAH_TASKS = ("HalfCheetah-v5", "han/PendulumCheetah-v0", "han/VelocityCheetah-v0")
 
 
 def perturb(
@@ -50,9 +50,11 @@ def perturb(
     (PendulumCheetah) and/or a one-step push of `force` N along x on the torso at `push_at` s."""
     run = load(run)
     require_plastic(run, "perturb")
-    if run.config.task.id not in HALFCHEETAH_TASKS:
+    task = task_of(run)
+    if task.pendulum_variant is None:
         raise AnalysisError(
-            f"perturb needs a HalfCheetah run (HalfCheetah-v5); this run's task is {run.config.task.id!r}"
+            f"perturb needs a run of a robot with a pendulum variant ({', '.join(tasks_with('pendulum_variant'))}); "
+            f"this run's task is {run.config.task.id!r}"
         )
     mass_kg = None if mass is None else parse_mass(mass)
     if mass_kg is None and force is None:
@@ -61,22 +63,15 @@ def perturb(
     genome_vec = select(run, which)
     import envs
 
-    cheetah_fields = {f.name for f in dataclasses.fields(envs.TASKS["han/PendulumCheetah-v0"].Config)}
-    base_kwargs = {k: v for k, v in dict(run.config.task.kwargs).items() if k in cheetah_fields}
+    # the pendulums hang in the pendulum variant; a push alone hits the robot's stock task
+    task_id = task.pendulum_variant if mass_kg is not None else task.robot_task
+    task_class = envs.task_class(task_id)
+    fields = {f.name for f in dataclasses.fields(task_class.Config)}
+    kwargs = {k: v for k, v in dict(run.config.task.kwargs).items() if k in fields}
     if mass_kg is not None:
-        task_id = "han/PendulumCheetah-v0"
-        kwargs = {**base_kwargs, "pendulum_mass": mass_kg}
+        kwargs["pendulum_mass"] = mass_kg
         if pendulum_x is not None:
             kwargs["pendulum_x"] = float(pendulum_x)
-    else:
-        task_id, kwargs = (
-            "HalfCheetah-v5",
-            {
-                k: v
-                for k, v in base_kwargs.items()
-                if k in {f.name for f in dataclasses.fields(envs.TASKS["HalfCheetah-v5"].Config)}
-            },
-        )
     dt = dep.task_dt(task_id, kwargs)
     steps = dep.seconds_to_steps(seconds, dt)
     push = None
@@ -150,7 +145,9 @@ def perturb(
         "task": task_id,
         "task_kwargs": kwargs,
         "pendulum_mass_kg": mass_kg,
-        "pendulum_x": kwargs.get("pendulum_x", _default_pendulum_x()) if mass_kg else None,
+        "pendulum_x": kwargs.get("pendulum_x", envs.task_class(task_id).default_config().pendulum_x)
+        if mass_kg
+        else None,
         "push": None if push is None else {"step": push[0], "time_s": push[0] * dt, "force_n": push[1]},
         "genome": which,
         "seed": seed,
@@ -184,9 +181,3 @@ def perturb(
     report.table("Collision", ("quantity", "value"), rows)
     report.write(summary, f"perturb: {run_name(run)}", "perturb.json")
     return summary
-
-
-def _default_pendulum_x() -> float:
-    from envs.pendulum_cheetah import DEFAULT_PENDULUM_X
-
-    return DEFAULT_PENDULUM_X

@@ -24,6 +24,7 @@ from ..inputs import (
     require_plastic,
     run_name,
     run_tau,
+    task_of,
 )
 from ..report import Report
 
@@ -82,11 +83,11 @@ def switch(
     W = traj.rollout_weights(0)
     L = len(W) - 1
     vel = traj.info.get("x_velocity", np.full((1, L), np.nan))[0, :L]
-    targets = [r.config.task.kwargs.get("target_velocity") for r in loaded]
-    if task_id == "han/VelocityCheetah-v0" and targets[0] is None:
-        from envs.velocity_cheetah import VelocityCheetahConfig
-
-        targets = [t if t is not None else VelocityCheetahConfig().target_velocity for t in targets]
+    # each run's target velocity (its task's default where its config leaves it out), if its task has one
+    targets = [
+        r.config.task.kwargs.get("target_velocity", getattr(task_of(r).default_config(), "target_velocity", None))
+        for r in loaded
+    ]
     dW = total_plasticity(W, traj.layer_shapes)
     phases = phase_summary(vel, switch_steps, dt)
     plast = phase_summary(dW, switch_steps, dt)
