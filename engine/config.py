@@ -74,7 +74,7 @@ class StrategyConfig:
     population: int = 128
     """Genomes per generation."""
     params: dict = field(default_factory=dict)
-    """Hyperparameters of the strategy (e.g. sigma_init, elite_ratio, lrate_init)."""
+    """Hyperparameters of the strategy: the fields of its Params (e.g. sigma_init, elite_ratio, lrate_init)."""
     init_range: float = 1.0
     """Initial mean ~ U(-r, r) for Hebbian coefficients (paper: 1.0); static nets use 0.1."""
 
@@ -306,9 +306,17 @@ def validate(config: EvolveConfig) -> EvolveConfig:
     from engine import strategies
 
     try:
-        strategies.resolve(config.strategy.name)
+        strategy = strategies.resolve(config.strategy.name)
     except ValueError as error:
         raise ConfigError(str(error)) from None
+    try:
+        strategy.check_population(config.strategy.population)
+    except ValueError as error:
+        raise ConfigError(f"strategy.population: {error}") from None
+    try:  # the keys of strategy.params are the fields of the strategy's Params
+        strategies.check_hyperparameters(config.strategy.name, config.strategy.params)
+    except ValueError as error:
+        raise ConfigError(f"strategy.params: {str(error).removeprefix('strategy: ')}") from None
     return config
 
 

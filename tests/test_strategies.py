@@ -270,3 +270,33 @@ def test_user_strategy_by_module_path(tmp_path, monkeypatch):
         assert "\n" not in str(info.value)
     with pytest.raises(ValueError, match="allowed: radius"):
         make("my_user_strategies:HillClimber", 5, 10, 0, sigma=1.0)
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY))
+def test_hyperparameters_are_one_dataclass_validated_in_one_place(name):
+    from engine import config as cfg
+    from engine.strategies import hyperparameter_names
+
+    cls = REGISTRY[name]
+    assert cls.declares_params()
+    defaults = cls.Params.create(name, {})
+    assert hyperparameter_names(cls) == cls.Params.names() == list(vars(defaults))
+    strategy = make(name, 6, 8, 0)
+    assert strategy.params == defaults and strategy.hyperparameters == vars(defaults)
+    # the keys of --set strategy.params... are those fields; a bad value or key is one line naming it
+    first = cls.Params.names()[0]
+    config = cfg.resolve(assignments=(f"strategy.name={name}", f"strategy.params.{first}=0.25"))
+    assert config.strategy.params == {first: 0.25}
+    for bad, needle in ((f"{first}=-1", first), ("no_such_key=1", "allowed: " + ", ".join(cls.Params.names()))):
+        with pytest.raises(cfg.ConfigError, match="strategy.params") as info:
+            cfg.resolve(assignments=(f"strategy.name={name}", f"strategy.params.{bad}"))
+        assert needle in str(info.value) and "\n" not in str(info.value)
+
+
+def test_population_checks_of_the_strategy_reach_the_config():
+    from engine import config as cfg
+
+    with pytest.raises(cfg.ConfigError, match="strategy.population: .*even"):
+        cfg.resolve(assignments=("strategy.name=openai-es", "strategy.population=17"))
+    with pytest.raises(ValueError, match="even"):
+        make("openai-es", 4, 17, 0)

@@ -11,7 +11,7 @@ import importlib
 import inspect
 from typing import Any
 
-from engine.strategies.base import Strategy, StrategyState, centered_ranks, fitness_order
+from engine.strategies.base import Hyperparameters, Strategy, StrategyState, centered_ranks, fitness_order
 from engine.strategies.cma_es import CMAES
 from engine.strategies.openai_es import OpenAIES
 from engine.strategies.simple_es import SimpleES
@@ -25,7 +25,9 @@ __all__ = [
     "CMAES",
     "make",
     "resolve",
+    "check_hyperparameters",
     "hyperparameter_names",
+    "Hyperparameters",
     "fitness_order",
     "centered_ranks",
 ]
@@ -78,7 +80,10 @@ def resolve(name_or_path: str) -> type[Strategy]:
 
 
 def hyperparameter_names(cls: type[Strategy]) -> list[str] | None:
-    """Keyword hyperparameters ``cls`` accepts; None if it takes arbitrary ``**kwargs``."""
+    """Hyperparameters ``cls`` accepts: the fields of its ``Params`` (or, for a strategy without
+    one, its keyword arguments); None if it takes arbitrary ``**kwargs``."""
+    if cls.declares_params():
+        return cls.Params.names()
     names = []
     for parameter in inspect.signature(cls.__init__).parameters.values():
         if parameter.kind is inspect.Parameter.VAR_KEYWORD:
@@ -87,6 +92,27 @@ def hyperparameter_names(cls: type[Strategy]) -> list[str] | None:
             continue
         names.append(parameter.name)
     return names
+
+
+def check_hyperparameters(name_or_path: str, hyperparameters: dict) -> None:
+    """Validate a strategy's hyperparameters without building it (a one-line ValueError naming the
+    offending one): what a run config checks up front."""
+    cls = resolve(name_or_path)
+    if cls.declares_params():
+        cls.Params.create(cls.name or name_or_path, hyperparameters)
+    else:
+        _check_keywords(cls, name_or_path, hyperparameters)
+
+
+def _check_keywords(cls: type[Strategy], name_or_path: str, hyperparameters: dict) -> None:
+    """For a strategy without Params: the keyword arguments its __init__ names."""
+    allowed = hyperparameter_names(cls)
+    unknown = sorted(set(hyperparameters) - set(allowed)) if allowed is not None else []
+    if unknown:
+        raise ValueError(
+            f"strategy: unknown hyperparameter(s) {', '.join(unknown)} for {name_or_path!r}; "
+            f"allowed: {', '.join(allowed) or '(none)'}"
+        )
 
 
 def make(
@@ -103,12 +129,6 @@ def make(
     of range raise the strategy's own ``ValueError`` naming the hyperparameter.
     """
     cls = resolve(name_or_path)
-    allowed = hyperparameter_names(cls)
-    if allowed is not None:
-        unknown = sorted(set(hyperparameters) - set(allowed))
-        if unknown:
-            raise ValueError(
-                f"strategy: unknown hyperparameter(s) {', '.join(unknown)} for {name_or_path!r}; "
-                f"allowed: {', '.join(allowed) or '(none)'}"
-            )
+    if not cls.declares_params():  # Params.create checks the others in the constructor
+        _check_keywords(cls, name_or_path, hyperparameters)
     return cls(num_dims, population_size, seed, init_mean, **hyperparameters)

@@ -15,9 +15,10 @@ Conventions for every strategy:
   ``engine.checkpoint`` can store it as .npz + JSON without pickle; ``load_state_dict`` of it
   continues bit-identically.
 
-A subclass defines ``name``; ``_initial_state`` returning its state dataclass (a subclass of
-``StrategyState``); ``_ask``; ``_tell``; and ``sigma_mean``. Its ``__init__`` takes its
-hyperparameters as keyword arguments with defaults and passes them on to ``super().__init__``.
+A subclass defines ``name``; ``Params``, a frozen `Hyperparameters` dataclass of its
+hyperparameters (defaults and allowed ranges, a line of doc each); ``_initial_state`` returning its
+state dataclass (a subclass of ``StrategyState``); ``_ask``; ``_tell``; ``sigma_mean``; and, if it
+needs them, ``_configure`` (constants derived from ``self.params``) and ``check_population``.
 """
 
 from __future__ import annotations
@@ -67,15 +68,84 @@ def centered_ranks(fitness: np.ndarray) -> np.ndarray:
     return ranks / (count - 1) - 0.5
 
 
+def hyperparameter(
+    default: Any,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    integer: bool = False,
+    choices: tuple | None = None,
+) -> Any:
+    """A field of a strategy's `Hyperparameters` with its allowed values: a number in the range from
+    low to high (open ends with low_open/high_open; integer: whole numbers), or one of `choices`."""
+    bounds = dict(low=low, high=high, low_open=low_open, high_open=high_open, integer=integer, choices=choices)
+    return dataclasses.field(default=default, metadata={"bounds": bounds})
+
+
+@dataclasses.dataclass(frozen=True)
+class Hyperparameters:
+    """Base of a strategy's hyperparameters: a frozen dataclass, one `hyperparameter` field each,
+    with a line of doc per field. `create` is the one place they are validated: by `make`, by the
+    strategy's constructor and by the run config (the keys of strategy.params are its fields)."""
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return [f.name for f in dataclasses.fields(cls)]
+
+    @classmethod
+    def create(cls, strategy: str, values: Mapping[str, Any]) -> Hyperparameters:
+        """Validated hyperparameters from `values` (missing ones take their defaults)."""
+        names = cls.names()
+        unknown = sorted(set(values) - set(names))
+        if unknown:
+            raise ValueError(
+                f"strategy: unknown hyperparameter(s) {', '.join(unknown)} for {strategy!r}; "
+                f"allowed: {', '.join(names) or '(none)'}"
+            )
+        checked = {}
+        for field in dataclasses.fields(cls):
+            value = values.get(field.name, field.default)
+            bounds = field.metadata.get("bounds")
+            if bounds is None:
+                checked[field.name] = value
+            elif bounds["choices"] is not None:
+                value = value.item() if isinstance(value, np.generic) else value
+                # by type too: 1 == True in Python, but 1 is no answer to a yes/no question
+                if not any(type(value) is type(choice) and value == choice for choice in bounds["choices"]):
+                    allowed = ", ".join("unset" if c is None else str(c).lower() for c in bounds["choices"])
+                    raise ValueError(f"{strategy} hyperparameter {field.name} must be one of {allowed}, got {value!r}")
+                checked[field.name] = value
+            else:
+                numeric = {k: v for k, v in bounds.items() if k != "choices"}
+                checked[field.name] = check_hyperparameter(strategy, field.name, value, **numeric)
+        return cls(**checked)
+
+
 class Strategy:
     """Base class: ask/tell evolution strategy with plain-data, checkpointable state.
 
     Fitness is maximized. Construct with ``Strategy(num_dims, population_size, seed,
     init_mean=None, **hyperparameters)``; ``init_mean=None`` means zeros (the engine passes
-    its own draw, e.g. U(-1, 1) Hebbian coefficients as in the paper).
+    its own draw, e.g. U(-1, 1) Hebbian coefficients as in the paper). The hyperparameters are the
+    fields of the class's ``Params`` (a `Hyperparameters` dataclass), validated once and kept as
+    ``self.params``. (A strategy without a ``Params`` of its own may instead take keyword
+    arguments in its ``__init__`` and pass them on; they are then not validated here.)
     """
 
     name: ClassVar[str] = ""
+    Params: ClassVar[type[Hyperparameters]] = Hyperparameters
+
+    @classmethod
+    def check_population(cls, population_size: int) -> None:
+        """Raise ValueError if the strategy cannot use this population size (e.g. odd for antithetic
+        sampling); the base accepts every size >= 2."""
+
+    @classmethod
+    def declares_params(cls) -> bool:
+        """Whether the class validates its hyperparameters through a `Params` of its own."""
+        return cls.Params is not Hyperparameters
 
     def __init__(
         self,
@@ -98,7 +168,12 @@ class Strategy:
         self.num_dims = int(num_dims)
         self.population_size = int(population_size)
         self.seed = int(seed)
-        self.hyperparameters: dict[str, Any] = dict(hyperparameters)
+        self.check_population(self.population_size)
+        if self.declares_params():
+            self.params = self.Params.create(self.name, hyperparameters)
+            self.hyperparameters: dict[str, Any] = dataclasses.asdict(self.params)
+        else:
+            self.hyperparameters = dict(hyperparameters)
         if init_mean is None:
             mean = np.zeros(self.num_dims)
         else:
@@ -108,9 +183,13 @@ class Strategy:
             if not np.all(np.isfinite(mean)):
                 raise ValueError("init_mean must be finite")
         self.rng = np.random.default_rng(self.seed)
+        self._configure()
         self.state = self._initial_state(mean)
 
     # ------------------------------------------------------------------ subclass hooks
+    def _configure(self) -> None:
+        """Derive constants from ``self.params`` (and the sizes), before the initial state is made."""
+
     def _initial_state(self, mean: np.ndarray) -> StrategyState:
         raise NotImplementedError
 

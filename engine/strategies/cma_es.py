@@ -29,7 +29,7 @@ import dataclasses
 
 import numpy as np
 
-from engine.strategies.base import Strategy, StrategyState, check_hyperparameter
+from engine.strategies.base import Hyperparameters, Strategy, StrategyState, hyperparameter
 
 # Eigenvalues below this times the largest are raised to it, so C^(-1/2) stays finite.
 _MIN_CONDITION_RATIO = 1e-14
@@ -46,40 +46,25 @@ class CMAESState(StrategyState):
     eigen_generation: int = 0  # generation at which B and D were last computed
 
 
+@dataclasses.dataclass(frozen=True)
+class CMAESParams(Hyperparameters):
+    sigma_init: float = hyperparameter(0.5, 0.0, low_open=True)
+    """Initial global step size."""
+    diagonal: bool | None = hyperparameter(None, choices=(True, False, None))
+    """true: separable (diagonal) mode, false: full covariance, unset: by diagonal_threshold."""
+    diagonal_threshold: int = hyperparameter(1000, 1, integer=True)
+    """With diagonal = null, genomes with more dimensions than this use the separable mode."""
+
+
 class CMAES(Strategy):
     """CMA-ES with full covariance for small genomes and sep-CMA-ES for large ones."""
 
     name = "cma-es"
+    Params = CMAESParams
 
-    def __init__(
-        self,
-        num_dims: int,
-        population_size: int,
-        seed: int,
-        init_mean: np.ndarray | None = None,
-        *,
-        sigma_init: float = 0.5,
-        diagonal: bool | None = None,
-        diagonal_threshold: int = 1000,
-    ) -> None:
-        self.sigma_init = check_hyperparameter(self.name, "sigma_init", sigma_init, 0.0, low_open=True)
-        self.diagonal_threshold = check_hyperparameter(
-            self.name, "diagonal_threshold", diagonal_threshold, 1, integer=True
-        )
-        if diagonal is not None and not isinstance(diagonal, (bool, np.bool_)):
-            raise ValueError(f"cma-es hyperparameter diagonal must be true, false or null (auto), got {diagonal!r}")
-        if not isinstance(num_dims, (int, np.integer)) or isinstance(num_dims, bool):
-            raise ValueError(f"num_dims must be an integer >= 1, got {num_dims!r}")
-        self.diagonal = bool(num_dims > self.diagonal_threshold) if diagonal is None else bool(diagonal)
-        super().__init__(
-            num_dims,
-            population_size,
-            seed,
-            init_mean,
-            sigma_init=self.sigma_init,
-            diagonal=diagonal,
-            diagonal_threshold=self.diagonal_threshold,
-        )
+    def _configure(self) -> None:
+        p = self.params
+        self.diagonal = bool(self.num_dims > p.diagonal_threshold) if p.diagonal is None else p.diagonal
         self._set_parameters(self.num_dims, self.population_size)
 
     def _set_parameters(self, dims: int, lam: int) -> None:
@@ -113,7 +98,7 @@ class CMAES(Strategy):
         return CMAESState(
             mean=mean,
             best_solution=mean.copy(),
-            sigma=self.sigma_init,
+            sigma=self.params.sigma_init,
             path_sigma=np.zeros(d),
             path_cov=np.zeros(d),
             cov=cov,

@@ -28,7 +28,7 @@ import dataclasses
 
 import numpy as np
 
-from engine.strategies.base import Strategy, StrategyState, centered_ranks, check_hyperparameter
+from engine.strategies.base import Hyperparameters, Strategy, StrategyState, centered_ranks, hyperparameter
 
 
 def exponential_decay(
@@ -46,64 +46,44 @@ class OpenAIESState(StrategyState):
     adam_step: int = 0  # Adam updates made (differs from generation if a generation was all non-finite)
 
 
+@dataclasses.dataclass(frozen=True)
+class OpenAIESParams(Hyperparameters):
+    sigma_init: float = hyperparameter(0.2, 0.0, low_open=True)
+    """Sampling standard deviation of the first generation."""
+    sigma_decay: float = hyperparameter(0.995, 0.0, 1.0, low_open=True)
+    """Its factor per generation (see the schedule)."""
+    sigma_limit: float = hyperparameter(0.01, 0.0)
+    """Its floor."""
+    lrate_init: float = hyperparameter(0.1, 0.0, low_open=True)
+    """Adam's step size in the first generation."""
+    lrate_decay: float = hyperparameter(0.999, 0.0, 1.0, low_open=True)
+    """Its factor per generation."""
+    lrate_limit: float = hyperparameter(1e-3, 0.0)
+    """Its floor."""
+    transition_steps: int = hyperparameter(1, 1, integer=True)
+    """Generations over which one factor of the decays is spread."""
+    transition_begin: int = hyperparameter(0, 0, integer=True)
+    """Generations before the decays begin."""
+    beta1: float = hyperparameter(0.9, 0.0, 1.0, high_open=True)
+    """Adam's first-moment decay."""
+    beta2: float = hyperparameter(0.999, 0.0, 1.0, high_open=True)
+    """Adam's second-moment decay."""
+    adam_eps: float = hyperparameter(1e-8, 0.0, low_open=True)
+    """Adam's epsilon."""
+    weight_decay: float = hyperparameter(0.0, 0.0)
+    """L2 coefficient on the mean (the OpenAI reference's), 0: none."""
+
+
 class OpenAIES(Strategy):
     """OpenAI-ES: antithetic Gaussian sampling, centred ranks, Adam ascent, decaying sigma/lr."""
 
     name = "openai-es"
+    Params = OpenAIESParams
 
-    def __init__(
-        self,
-        num_dims: int,
-        population_size: int,
-        seed: int,
-        init_mean: np.ndarray | None = None,
-        *,
-        sigma_init: float = 0.2,
-        sigma_decay: float = 0.995,
-        sigma_limit: float = 0.01,
-        lrate_init: float = 0.1,
-        lrate_decay: float = 0.999,
-        lrate_limit: float = 1e-3,
-        transition_steps: int = 1,
-        transition_begin: int = 0,
-        beta1: float = 0.9,
-        beta2: float = 0.999,
-        adam_eps: float = 1e-8,
-        weight_decay: float = 0.0,
-    ) -> None:
-        if isinstance(population_size, (int, np.integer)) and population_size % 2:
+    @classmethod
+    def check_population(cls, population_size: int) -> None:
+        if population_size % 2:
             raise ValueError(f"openai-es uses antithetic pairs: population_size must be even, got {population_size}")
-        check = lambda key, value, *args, **kw: check_hyperparameter(self.name, key, value, *args, **kw)  # noqa: E731
-        self.sigma_init = check("sigma_init", sigma_init, 0.0, low_open=True)
-        self.sigma_decay = check("sigma_decay", sigma_decay, 0.0, 1.0, low_open=True)
-        self.sigma_limit = check("sigma_limit", sigma_limit, 0.0)
-        self.lrate_init = check("lrate_init", lrate_init, 0.0, low_open=True)
-        self.lrate_decay = check("lrate_decay", lrate_decay, 0.0, 1.0, low_open=True)
-        self.lrate_limit = check("lrate_limit", lrate_limit, 0.0)
-        self.transition_steps = check("transition_steps", transition_steps, 1, integer=True)
-        self.transition_begin = check("transition_begin", transition_begin, 0, integer=True)
-        self.beta1 = check("beta1", beta1, 0.0, 1.0, high_open=True)
-        self.beta2 = check("beta2", beta2, 0.0, 1.0, high_open=True)
-        self.adam_eps = check("adam_eps", adam_eps, 0.0, low_open=True)
-        self.weight_decay = check("weight_decay", weight_decay, 0.0)
-        super().__init__(
-            num_dims,
-            population_size,
-            seed,
-            init_mean,
-            sigma_init=self.sigma_init,
-            sigma_decay=self.sigma_decay,
-            sigma_limit=self.sigma_limit,
-            lrate_init=self.lrate_init,
-            lrate_decay=self.lrate_decay,
-            lrate_limit=self.lrate_limit,
-            transition_steps=self.transition_steps,
-            transition_begin=self.transition_begin,
-            beta1=self.beta1,
-            beta2=self.beta2,
-            adam_eps=self.adam_eps,
-            weight_decay=self.weight_decay,
-        )
 
     def _initial_state(self, mean: np.ndarray) -> OpenAIESState:
         return OpenAIESState(
@@ -116,25 +96,27 @@ class OpenAIES(Strategy):
     @property
     def sigma(self) -> float:
         """Sampling standard deviation of the current generation (same for every dimension)."""
+        p = self.params
         return exponential_decay(
-            self.sigma_init,
-            self.sigma_decay,
-            self.sigma_limit,
+            p.sigma_init,
+            p.sigma_decay,
+            p.sigma_limit,
             self.state.generation,
-            self.transition_steps,
-            self.transition_begin,
+            p.transition_steps,
+            p.transition_begin,
         )
 
     @property
     def learning_rate(self) -> float:
         """Adam step size of the current generation."""
+        p = self.params
         return exponential_decay(
-            self.lrate_init,
-            self.lrate_decay,
-            self.lrate_limit,
+            p.lrate_init,
+            p.lrate_decay,
+            p.lrate_limit,
             self.state.generation,
-            self.transition_steps,
-            self.transition_begin,
+            p.transition_steps,
+            p.transition_begin,
         )
 
     @property
@@ -147,18 +129,18 @@ class OpenAIES(Strategy):
         return self.state.mean + self.sigma * noise
 
     def _tell(self, solutions: np.ndarray, fitness: np.ndarray, order: np.ndarray) -> None:
-        state = self.state
+        state, p = self.state, self.params
         sigma = self.sigma
         # Recover the noise from the told solutions, so a caller may clip or edit them.
         noise = (solutions - state.mean) / sigma
         ranks = centered_ranks(fitness)
         ascent = ranks @ noise / (self.population_size * sigma)
-        if self.weight_decay:
-            ascent = ascent - self.weight_decay * state.mean
+        if p.weight_decay:
+            ascent = ascent - p.weight_decay * state.mean
         state.adam_step += 1
         step = state.adam_step
-        state.adam_m = self.beta1 * state.adam_m + (1.0 - self.beta1) * ascent
-        state.adam_v = self.beta2 * state.adam_v + (1.0 - self.beta2) * ascent**2
-        m_hat = state.adam_m / (1.0 - self.beta1**step)
-        v_hat = state.adam_v / (1.0 - self.beta2**step)
-        state.mean = state.mean + self.learning_rate * m_hat / (np.sqrt(v_hat) + self.adam_eps)
+        state.adam_m = p.beta1 * state.adam_m + (1.0 - p.beta1) * ascent
+        state.adam_v = p.beta2 * state.adam_v + (1.0 - p.beta2) * ascent**2
+        m_hat = state.adam_m / (1.0 - p.beta1**step)
+        v_hat = state.adam_v / (1.0 - p.beta2**step)
+        state.mean = state.mean + self.learning_rate * m_hat / (np.sqrt(v_hat) + p.adam_eps)

@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from engine.strategies.base import Strategy, StrategyState, check_hyperparameter
+from engine.strategies.base import Hyperparameters, Strategy, StrategyState, hyperparameter
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -26,45 +26,33 @@ class SimpleESState(StrategyState):
     sigma: np.ndarray  # (num_dims,) per-dimension standard deviation
 
 
+@dataclasses.dataclass(frozen=True)
+class SimpleESParams(Hyperparameters):
+    sigma_init: float = hyperparameter(0.5, 0.0, low_open=True)
+    """Initial standard deviation of every dimension."""
+    elite_ratio: float = hyperparameter(0.1, 0.0, 1.0, low_open=True)
+    """Fraction of the population that is averaged into the new mean (floor, at least one)."""
+    c_mu: float = hyperparameter(1.0, 0.0, 1.0, low_open=True)
+    """Step of the mean towards the elite average."""
+    c_sigma: float = hyperparameter(0.1, 0.0, 1.0)
+    """Step of each dimension's sigma towards the elite's spread."""
+
+
 class SimpleES(Strategy):
     """The paper's adaptive ES: truncation selection, equal weights, per-dimension sigma."""
 
     name = "simple-es"
+    Params = SimpleESParams
 
-    def __init__(
-        self,
-        num_dims: int,
-        population_size: int,
-        seed: int,
-        init_mean: np.ndarray | None = None,
-        *,
-        sigma_init: float = 0.5,
-        elite_ratio: float = 0.1,
-        c_mu: float = 1.0,
-        c_sigma: float = 0.1,
-    ) -> None:
-        self.sigma_init = check_hyperparameter(self.name, "sigma_init", sigma_init, 0.0, low_open=True)
-        self.elite_ratio = check_hyperparameter(self.name, "elite_ratio", elite_ratio, 0.0, 1.0, low_open=True)
-        self.c_mu = check_hyperparameter(self.name, "c_mu", c_mu, 0.0, 1.0, low_open=True)
-        self.c_sigma = check_hyperparameter(self.name, "c_sigma", c_sigma, 0.0, 1.0)
-        super().__init__(
-            num_dims,
-            population_size,
-            seed,
-            init_mean,
-            sigma_init=self.sigma_init,
-            elite_ratio=self.elite_ratio,
-            c_mu=self.c_mu,
-            c_sigma=self.c_sigma,
-        )
+    def _configure(self) -> None:
         # floor, not round: 10 % of 128 selects 12, as evosax does.
-        self.num_elite = max(1, int(self.elite_ratio * self.population_size))
+        self.num_elite = max(1, int(self.params.elite_ratio * self.population_size))
 
     def _initial_state(self, mean: np.ndarray) -> SimpleESState:
         return SimpleESState(
             mean=mean,
             best_solution=mean.copy(),
-            sigma=np.full(self.num_dims, self.sigma_init),
+            sigma=np.full(self.num_dims, self.params.sigma_init),
         )
 
     def _ask(self) -> np.ndarray:
@@ -74,9 +62,10 @@ class SimpleES(Strategy):
     def _tell(self, solutions: np.ndarray, fitness: np.ndarray, order: np.ndarray) -> None:
         elite = solutions[order[: self.num_elite]]
         state = self.state
-        new_mean = state.mean + self.c_mu * (elite.mean(axis=0) - state.mean)
+        new_mean = state.mean + self.params.c_mu * (elite.mean(axis=0) - state.mean)
         elite_spread = np.sqrt(np.mean((elite - new_mean) ** 2, axis=0))
-        state.sigma = (1.0 - self.c_sigma) * state.sigma + self.c_sigma * elite_spread
+        c_sigma = self.params.c_sigma
+        state.sigma = (1.0 - c_sigma) * state.sigma + c_sigma * elite_spread
         state.mean = new_mean
 
     @property
