@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from .gymnasium_terms import locomotion_reward, reset_noise, state_observation, xy_position_info
-from .task import Frame, Task, register_task
+from .task import Frame, Task, document_spaces, register_task
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,18 +43,8 @@ class AntConfig:
     include_cfrc_ext_in_observation: bool = True
 
 
-@register_task
-class Ant(Task):
-    """Ant-v5: a four-legged ant walking forward (+x).
-
-    Reward: forward_reward_weight * x_velocity + healthy_reward * healthy
-    - ctrl_cost_weight * sum(action**2) - contact_cost_weight * sum(clip(cfrc_ext)**2), x_velocity
-    from main_body's position (xpos, as MuJoCo left it after the step). Healthy: finite state and
-    torso z within healthy_z_range (closed). Terminates when unhealthy if terminate_when_unhealthy.
-
-    Observation (105, float64; 27 with include_cfrc_ext_in_observation=False; +2 with
-    exclude_current_positions_from_observation=False, torso x and y first):
-
+#: The rows of Ant-v5's state observation (without contact forces), shared with its variants.
+STATE_ROWS = """
     | index  | observation                                          | unit      |
     |--------|------------------------------------------------------|-----------|
     | 0      | torso z                                              | m         |
@@ -63,11 +53,33 @@ class Ant(Task):
     | 13-15  | torso linear velocity (x, y, z)                      | m/s       |
     | 16-18  | torso angular velocity                               | rad/s     |
     | 19-26  | hip and ankle angular velocities, legs 1-4           | rad/s     |
-    | 27-104 | cfrc_ext of bodies 1-13 (torque:force, 6 each),      | N·m, N    |
-    |        | clipped to contact_force_range                       |           |
-
+"""
+#: Ant-v5's action, shared with its variants.
+ACTION = """
     Action (8, float32 in [-1, 1]): torques of hip_4, ankle_4, hip_1, ankle_1, hip_2, ankle_2,
-    hip_3, ankle_3 (gear 150), in the order of the XML's actuators.
+    hip_3, ankle_3 (gear 150), in the order of the XML's actuators: legs FR, FL, RL, RR.
+"""
+
+
+@register_task
+@document_spaces(
+    """
+    Observation (105, float64; 27 with include_cfrc_ext_in_observation=False; +2 with
+    exclude_current_positions_from_observation=False, torso x and y first):
+"""
+    + STATE_ROWS
+    + """    | 27-104 | cfrc_ext of bodies 1-13 (torque:force, 6 each),      | N·m, N    |
+    |        | clipped to contact_force_range                       |           |
+"""
+    + ACTION
+)
+class Ant(Task):
+    """Ant-v5: a four-legged ant walking forward (+x).
+
+    Reward: forward_reward_weight * x_velocity + healthy_reward * healthy
+    - ctrl_cost_weight * sum(action**2) - contact_cost_weight * sum(clip(cfrc_ext)**2), x_velocity
+    from main_body's position (xpos, as MuJoCo left it after the step). Healthy: finite state and
+    torso z within healthy_z_range (closed). Terminates when unhealthy if terminate_when_unhealthy.
 
     cfrc_ext needs mj_rnePostConstraint after each step, which mujoco.batch.Batch cannot run, so
     this task runs on one MjData per simulation (a few Python threads, a chunk each), unless

@@ -9,8 +9,8 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from .ant import Ant, AntConfig
-from .task import Frame, register_task
+from .ant import ACTION, STATE_ROWS, Ant, AntConfig
+from .task import Frame, document_spaces, register_task
 from .wrappers import register_gymnasium
 
 #: Leg names of this task -> (the ankle capsule of that leg in Gymnasium's ant.xml, its direction).
@@ -61,6 +61,14 @@ def _ankle_pattern(geom: str) -> re.Pattern:
 
 
 @register_task
+@document_spaces(
+    """
+    Observation (27, float64; +78 with include_cfrc_ext_in_observation=True, +2 with
+    exclude_current_positions_from_observation=False):
+"""
+    + STATE_ROWS
+    + ACTION
+)
 class AntMutilated(Ant):
     """Ant-v5 with one leg's distal shin (its ankle capsule) shortened to `shin_fraction` (25 %).
 
@@ -77,20 +85,6 @@ class AntMutilated(Ant):
     The paper's episodes last 500 steps (max_episode_steps). Info adds `mutilated_leg`, the index
     of each simulation's leg in LEGS (0 none, 1 FR, 2 FL, 3 RL, 4 RR).
 
-    Observation (27, float64; +78 with include_cfrc_ext_in_observation=True, +2 with
-    exclude_current_positions_from_observation=False):
-
-    | index  | observation                                          | unit      |
-    |--------|------------------------------------------------------|-----------|
-    | 0      | torso z                                              | m         |
-    | 1-4    | torso orientation quaternion (w, x, y, z)            |           |
-    | 5-12   | hip and ankle angles, legs 1-4 (hip_1, ankle_1, ...) | rad       |
-    | 13-15  | torso linear velocity (x, y, z)                      | m/s       |
-    | 16-18  | torso angular velocity                               | rad/s     |
-    | 19-26  | hip and ankle angular velocities, legs 1-4           | rad/s     |
-
-    Action (8, float32 in [-1, 1]): torques of hip_4, ankle_4, hip_1, ankle_1, hip_2, ankle_2,
-    hip_3, ankle_3 (gear 150), i.e. legs FR, FL, RL, RR.
     """
 
     task_id = "han/AntMutilated-v0"

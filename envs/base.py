@@ -17,7 +17,7 @@ from .gymnasium_terms import (
 )
 from .pool import Pool, make_pool
 from .simulators import Simulations, silence_mujoco_log_file
-from .task import TASKS, Frame, Task, TaskConfig, gymnasium_asset, register_task, task_class
+from .task import TASKS, Frame, Task, TaskConfig, document_spaces, gymnasium_asset, register_task, task_class
 from .wrappers import SingleEnv, VectorEnv, make_vec, register_gymnasium
 
 __all__ = [
@@ -30,6 +30,7 @@ __all__ = [
     "TaskConfig",
     "VectorEnv",
     "control_cost",
+    "document_spaces",
     "gymnasium_asset",
     "in_open_range",
     "locomotion_reward",

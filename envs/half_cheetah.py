@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 
 from .gymnasium_terms import locomotion_reward, reset_noise, state_observation
-from .task import Frame, Task, register_task
+from .task import Frame, Task, document_spaces, register_task
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,13 +69,8 @@ def _sequential_sum(values: np.ndarray) -> float:
     return total
 
 
-@register_task
-class HalfCheetah(Task):
-    """HalfCheetah-v5: a planar cheetah running forward.
-
-    Reward: forward_reward_weight * x_velocity - ctrl_cost_weight * sum(action**2); never
-    terminates (episodes end by truncation at 1000 steps).
-
+#: HalfCheetah-v5's observation and action tables, part of the docstrings of it and its variants.
+SPACES = """
     Observation (17, float64; 18 with exclude_current_positions_from_observation=False, rootx first):
 
     | index | observation                       | unit    |
@@ -90,6 +85,16 @@ class HalfCheetah(Task):
 
     Action (6, float32 in [-1, 1]): torques of bthigh, bshin, bfoot, fthigh, fshin, ffoot (gears
     120, 90, 60, 120, 60, 30).
+"""
+
+
+@register_task
+@document_spaces(SPACES)
+class HalfCheetah(Task):
+    """HalfCheetah-v5: a planar cheetah running forward.
+
+    Reward: forward_reward_weight * x_velocity - ctrl_cost_weight * sum(action**2); never
+    terminates (episodes end by truncation at 1000 steps).
     """
 
     task_id = "HalfCheetah-v5"

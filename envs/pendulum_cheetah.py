@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 
 from .gymnasium_terms import state_observation
-from .half_cheetah import HalfCheetah, HalfCheetahConfig, compile_without_settotalmass, strip_settotalmass
-from .task import Frame, register_task
+from .half_cheetah import SPACES, HalfCheetah, HalfCheetahConfig, compile_without_settotalmass, strip_settotalmass
+from .task import Frame, document_spaces, register_task
 from .wrappers import register_gymnasium
 
 #: Default bob position, m. A good gait runs at about 7 m/s; the head's tip is about 0.76 m ahead
@@ -44,6 +44,7 @@ class PendulumCheetahConfig(HalfCheetahConfig, _PendulumConfig):
 
 
 @register_task
+@document_spaces(SPACES)
 class PendulumCheetah(HalfCheetah):
     """HalfCheetah-v5 with one or more heavy pendulums hanging in its path.
 
@@ -61,20 +62,6 @@ class PendulumCheetah(HalfCheetah):
     Info (per env): x_position, x_velocity, reward terms; `pendulum_pos` (n, P, 3) bob centres, m;
     `pendulum_contact` (bool) a bob touches the cheetah at the step's last physics substep (contact
     sensor); `pendulum_hit` (bool) a bob has touched the cheetah since the episode began.
-
-    Observation (17, float64; 18 with exclude_current_positions_from_observation=False):
-
-    | index | observation                       | unit    |
-    |-------|-----------------------------------|---------|
-    | 0     | rootz (torso height)              | m       |
-    | 1     | rooty (torso angle)               | rad     |
-    | 2-4   | bthigh, bshin, bfoot angles       | rad     |
-    | 5-7   | fthigh, fshin, ffoot angles       | rad     |
-    | 8-9   | rootx, rootz velocities           | m/s     |
-    | 10    | rooty angular velocity            | rad/s   |
-    | 11-16 | the six joint angular velocities  | rad/s   |
-
-    Action (6, float32 in [-1, 1]): torques of bthigh, bshin, bfoot, fthigh, fshin, ffoot.
     """
 
     task_id = "han/PendulumCheetah-v0"

@@ -50,7 +50,7 @@ from .gymnasium_terms import reset_noise
 if TYPE_CHECKING:
     from .simulators import Simulations
 
-__all__ = ["TASKS", "Frame", "Task", "TaskConfig", "gymnasium_asset", "register_task", "task_class"]
+__all__ = ["TASKS", "Frame", "Task", "TaskConfig", "document_spaces", "gymnasium_asset", "register_task", "task_class"]
 
 TASKS: dict[str, type[Task]] = {}
 
@@ -63,6 +63,17 @@ def register_task(cls: type[Task]) -> type[Task]:
         raise ValueError(f"task_id {cls.task_id!r} is already registered by {TASKS[cls.task_id]}")
     TASKS[cls.task_id] = cls
     return cls
+
+
+def document_spaces(table: str):
+    """Class decorator: append an observation/action `table` to the task's docstring (tasks that
+    share their spaces share one table instead of copies)."""
+
+    def decorate(cls: type[Task]) -> type[Task]:
+        cls.__doc__ = (cls.__doc__ or "").rstrip() + "\n" + table.rstrip() + "\n    "
+        return cls
+
+    return decorate
 
 
 def task_class(task_id: str) -> type[Task]:

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 
 from .gymnasium_terms import control_cost
-from .half_cheetah import HalfCheetah
-from .task import Frame, register_task
+from .half_cheetah import SPACES, HalfCheetah
+from .task import Frame, document_spaces, register_task
 from .wrappers import register_gymnasium
 
 
@@ -31,6 +31,7 @@ class VelocityCheetahConfig:
 
 
 @register_task
+@document_spaces(SPACES)
 class VelocityCheetah(HalfCheetah):
     """HalfCheetah-v5 rewarded for running at `target_velocity` instead of as fast as possible.
 
@@ -38,20 +39,6 @@ class VelocityCheetah(HalfCheetah):
     x_velocity = (rootx after - rootx before) / dt, dt = 0.05 s, exactly as HalfCheetah-v5 measures
     it. Never terminates (truncation at 1000 steps). Model, reset and dynamics are HalfCheetah-v5's.
     Info: x_velocity, x_position, reward_tracking, reward_ctrl.
-
-    Observation (17, float64; 18 with exclude_current_positions_from_observation=False):
-
-    | index | observation                       | unit    |
-    |-------|-----------------------------------|---------|
-    | 0     | rootz (torso height)              | m       |
-    | 1     | rooty (torso angle)               | rad     |
-    | 2-4   | bthigh, bshin, bfoot angles       | rad     |
-    | 5-7   | fthigh, fshin, ffoot angles       | rad     |
-    | 8-9   | rootx, rootz velocities           | m/s     |
-    | 10    | rooty angular velocity            | rad/s   |
-    | 11-16 | the six joint angular velocities  | rad/s   |
-
-    Action (6, float32 in [-1, 1]): torques of bthigh, bshin, bfoot, fthigh, fshin, ffoot.
     """
 
     task_id = "han/VelocityCheetah-v0"

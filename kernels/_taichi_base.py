@@ -36,6 +36,33 @@ def individual(p, limit: ti.template()):
 
 
 @ti.func
+def load_observation(p, obs: ti.types.ndarray(ndim=2), act: ti.template(), n_obs: ti.template()):
+    """The input layer's activity of individual p: its observation row."""
+    for j in range(n_obs):
+        act[p, j] = obs[p, j]
+
+
+@ti.func
+def emit_actions(
+    p,
+    act: ti.template(),
+    first: ti.template(),
+    count: ti.template(),
+    out: ti.types.ndarray(ndim=2),
+    nonfinite: ti.template(),
+    is_double: ti.template(),
+):
+    """Copy individual p's output units act[p, first:first + count] to out[p]; returns its non-finite
+    flag, the stored one or'ed with the actions' own."""
+    bad = nonfinite[p]
+    for i in range(count):
+        a = act[p, first + i]
+        out[p, i] = a
+        bad |= ti.cast(is_nonfinite(a, is_double), ti.i32)
+    return bad
+
+
+@ti.func
 def fast_tanh(x):
     """tanh through one exp: Taichi's CPU tanh costs ~18 ns, this ~3 ns; absolute error ~1 ulp of 1.
 

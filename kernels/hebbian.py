@@ -16,7 +16,7 @@ from ._common import (
     initial_weights,
     split_layers,
 )
-from ._taichi_base import TaichiPolicy, individual, is_nonfinite, vector_tanh
+from ._taichi_base import TaichiPolicy, emit_actions, individual, is_nonfinite, load_observation, vector_tanh
 
 
 class HebbianMLP(TaichiPolicy):
@@ -273,8 +273,7 @@ class HebbianMLP(TaichiPolicy):
             ti.loop_config(**loop_config)
             for index in range(count):
                 p = individual(index, limit)
-                for j in range(n_obs):
-                    act[p, j] = obs[p, j]
+                load_observation(p, obs, act, n_obs)
                 for k in ti.static(range(len(layout))):
                     n_in, n_out, first_in, first_out, first_w = ti.static(layout[k])
                     # The sums build up in `act` (memory), not in registers: register sums would let
@@ -293,11 +292,7 @@ class HebbianMLP(TaichiPolicy):
                         y[i] = vector_tanh(act[p, first_out + i], double)
                     for i in ti.static(range(n_out)):
                         act[p, first_out + i] = y[i]
-                bad = nonfinite[p]
-                for i in range(last[1]):
-                    a = act[p, last[3] + i]
-                    out[p, i] = a
-                    bad |= ti.cast(is_nonfinite(a, double), ti.i32)
+                bad = emit_actions(p, act, last[3], last[1], out, nonfinite, double)
 
                 if ti.static(window > 1):
                     for u in range(n_units):

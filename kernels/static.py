@@ -4,7 +4,7 @@ import numpy as np
 import taichi as ti
 
 from ._common import as_batch, check_sizes, static_genome_size
-from ._taichi_base import TaichiPolicy, fast_tanh, individual, is_nonfinite
+from ._taichi_base import TaichiPolicy, emit_actions, fast_tanh, individual, load_observation
 
 
 class StaticMLP(TaichiPolicy):
@@ -62,8 +62,7 @@ class StaticMLP(TaichiPolicy):
             ti.loop_config(**loop_config)
             for index in range(count):
                 p = individual(index, limit)
-                for j in range(n_obs):
-                    act[p, j] = obs[p, j]
+                load_observation(p, obs, act, n_obs)
                 for k in ti.static(range(len(layout))):
                     n_in, n_out, first_in, first_out, first_param = ti.static(layout[k])
                     for i in range(n_out):
@@ -73,12 +72,7 @@ class StaticMLP(TaichiPolicy):
                         if ti.static(bias):
                             total += params[p, first_param + n_out * n_in + i]
                         act[p, first_out + i] = fast_tanh(total)
-                bad = nonfinite[p]
-                for i in range(last[1]):
-                    a = act[p, last[3] + i]
-                    out[p, i] = a
-                    bad |= ti.cast(is_nonfinite(a, double), ti.i32)
-                nonfinite[p] = bad
+                nonfinite[p] = emit_actions(p, act, last[3], last[1], out, nonfinite, double)
 
         example = (np.zeros((self.population, self.sizes[0]), self.np_dtype), self._actions, self.population)
         return self._launcher(step_kernel, example)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from . import fail
+from . import fail, int_option
 
 
 def _positive_list(name: str, text: str) -> list[int]:
@@ -40,34 +40,14 @@ def _throughput_options(command):
             show_default=True,
             help="Comma-separated thread counts for (a) and (b).",
         ),
-        click.option(
-            "--steps",
-            type=click.IntRange(min=1),
-            default=tp.DEFAULT_STEPS,
-            show_default=True,
-            help="Steps per rollout of (a) physics alone and (b) the engine.",
-        ),
-        click.option(
+        int_option("--steps", tp.DEFAULT_STEPS, "Steps per rollout of (a) physics alone and (b) the engine."),
+        int_option(
             "--slow-steps",
-            type=click.IntRange(min=1),
-            default=tp.DEFAULT_SLOW_STEPS,
-            show_default=True,
-            help="Steps per rollout of the slow (c) make_vec and (d) per-individual ways.",
+            tp.DEFAULT_SLOW_STEPS,
+            "Steps per rollout of the slow (c) make_vec and (d) per-individual ways.",
         ),
-        click.option(
-            "--repeats",
-            type=click.IntRange(min=1),
-            default=tp.DEFAULT_REPEATS,
-            show_default=True,
-            help="Interleaved rounds; the table shows medians.",
-        ),
-        click.option(
-            "--slow-max-population",
-            type=click.IntRange(min=1),
-            default=tp.DEFAULT_SLOW_MAX_POPULATION,
-            show_default=True,
-            help="Run (c) and (d) only up to this P.",
-        ),
+        int_option("--repeats", tp.DEFAULT_REPEATS, "Interleaved rounds; the table shows medians."),
+        int_option("--slow-max-population", tp.DEFAULT_SLOW_MAX_POPULATION, "Run (c) and (d) only up to this P."),
         click.option("--force-slow", is_flag=True, help="Run (c) and (d) at every P."),
         click.option("--no-memory", is_flag=True, help="Skip the per-P peak-memory processes."),
         click.option("--no-startup", is_flag=True, help="Skip the `run.py evolve` start-up timing."),
@@ -143,14 +123,8 @@ def bench_throughput(**options) -> None:
 
 @bench.command("kernels")
 @click.option("--populations", default="128,512,2048,8192", show_default=True, help="Comma-separated population sizes.")
-@click.option("--steps", type=click.IntRange(min=1), default=100, show_default=True, help="Steps per timed block.")
-@click.option(
-    "--repeats",
-    type=click.IntRange(min=1),
-    default=5,
-    show_default=True,
-    help="Interleaved timed blocks per implementation; the table shows their median.",
-)
+@int_option("--steps", 100, "Steps per timed block.")
+@int_option("--repeats", 5, "Interleaved timed blocks per implementation; the table shows their median.")
 @click.option(
     "--threads",
     type=click.IntRange(min=1),

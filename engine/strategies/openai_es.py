@@ -93,31 +93,20 @@ class OpenAIES(Strategy):
             adam_v=np.zeros(self.num_dims),
         )
 
+    def _scheduled(self, init: float, decay: float, limit: float) -> float:
+        """A value of the exponential schedule (see the module docstring) at the current generation."""
+        p = self.params
+        return exponential_decay(init, decay, limit, self.state.generation, p.transition_steps, p.transition_begin)
+
     @property
     def sigma(self) -> float:
         """Sampling standard deviation of the current generation (same for every dimension)."""
-        p = self.params
-        return exponential_decay(
-            p.sigma_init,
-            p.sigma_decay,
-            p.sigma_limit,
-            self.state.generation,
-            p.transition_steps,
-            p.transition_begin,
-        )
+        return self._scheduled(self.params.sigma_init, self.params.sigma_decay, self.params.sigma_limit)
 
     @property
     def learning_rate(self) -> float:
         """Adam step size of the current generation."""
-        p = self.params
-        return exponential_decay(
-            p.lrate_init,
-            p.lrate_decay,
-            p.lrate_limit,
-            self.state.generation,
-            p.transition_steps,
-            p.transition_begin,
-        )
+        return self._scheduled(self.params.lrate_init, self.params.lrate_decay, self.params.lrate_limit)
 
     @property
     def sigma_mean(self) -> float:
