@@ -40,88 +40,24 @@ _ENV_STREAM, _WEIGHT_STREAM = 0, 1
 
 
 # -- seeds -------------------------------------------------------------------------------------
-# numpy's SeedSequence hash (numpy/random/bit_generator.pyx), vectorized over many entropy lists of
-# the same word structure: `SeedSequence(entropy).generate_state(1)[0]` for each row, without one
-# Python object per rollout (8192 of them cost ~0.2 s per stream).
-_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
-_MIX_MULT_L, _MIX_MULT_R, _XSHIFT, _POOL_SIZE = 0xCA01F9DD, 0x4973F715, 16, 4
-_MASK32 = 0xFFFFFFFF
-
-
-def _uint32_words(value: int) -> list[int]:
-    """SeedSequence's coercion of one non-negative int: little-endian 32-bit words, [0] for 0."""
-    if value == 0:
-        return [0]
-    words = []
-    while value:
-        words.append(value & _MASK32)
-        value >>= 32
-    return words
-
-
-def _seed_sequence_first_words(columns: list[np.ndarray]) -> np.ndarray:
-    """First uint32 of SeedSequence.generate_state for each row of the entropy words `columns`."""
-    mask, shift = np.uint64(_MASK32), np.uint64(_XSHIFT)
-    columns = [np.asarray(c, np.uint64) for c in columns]
-    hash_const = [_INIT_A]
-
-    def hashmix(value):
-        value = value ^ np.uint64(hash_const[0])
-        hash_const[0] = (hash_const[0] * _MULT_A) & _MASK32
-        value = (value * np.uint64(hash_const[0])) & mask
-        return value ^ (value >> shift)
-
-    def mix(x, y):  # MIX_MULT_L * x - MIX_MULT_R * y (mod 2^32), without unsigned underflow
-        result = (np.uint64(_MIX_MULT_L) * x + np.uint64((1 << 32) - _MIX_MULT_R) * y) & mask
-        return result ^ (result >> shift)
-
-    zero = np.zeros(len(columns[0]), np.uint64)
-    pool = [hashmix(columns[i] if i < len(columns) else zero) for i in range(_POOL_SIZE)]
-    for src in range(_POOL_SIZE):
-        for dst in range(_POOL_SIZE):
-            if src != dst:
-                pool[dst] = mix(pool[dst], hashmix(pool[src]))
-    for src in range(_POOL_SIZE, len(columns)):
-        for dst in range(_POOL_SIZE):
-            pool[dst] = mix(pool[dst], hashmix(columns[src]))
-    value = pool[0] ^ np.uint64(_INIT_B)
-    value = (value * np.uint64((_INIT_B * _MULT_B) & _MASK32)) & mask
-    return (value ^ (value >> shift)).astype(np.uint32)
-
-
 def rollout_seeds(
     run_seed: int, generation: int | None, individuals: np.ndarray, repeats: int, stream: int
 ) -> np.ndarray:
-    """One uint32 seed per (individual, repeat), individual-major; generation None: fixed per slot.
+    """One uint32 seed per (individual, repeat), individual-major; generation None: fixed per slot:
+    ``SeedSequence([run_seed, stream, (generation + 1,) individual, repeat]).generate_state(1)[0]``.
 
-    Equal to ``SeedSequence([run_seed, stream, (generation + 1,) individual, repeat])
-    .generate_state(1)[0]`` for each rollout (tests/test_throughput.py checks it).
+    One SeedSequence per rollout costs ~13 ms per generation for P = 512 and ~0.18 s for P = 8192
+    (both streams), about 0.1 % of a 1000-step generation (README, "Throughput").
     """
     head = [run_seed, stream] + ([] if generation is None else [generation + 1])
-    individuals = np.asarray(individuals)
-    if individuals.size == 0:
-        return np.zeros(0, np.uint32)
-    if (
-        individuals.ndim != 1
-        or not np.issubdtype(individuals.dtype, np.integer)
-        or individuals.min() < 0
-        or int(individuals.max()) > _MASK32
-        or min(head) < 0
-        or repeats > _MASK32
-    ):
-        return np.array(
-            [
-                np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0]
-                for i in individuals
-                for r in range(repeats)
-            ],
-            dtype=np.uint32,
-        )
-    n = len(individuals) * repeats
-    columns = [np.full(n, word, np.uint64) for value in head for word in _uint32_words(int(value))]
-    columns.append(np.repeat(individuals.astype(np.uint64), repeats))
-    columns.append(np.tile(np.arange(repeats, dtype=np.uint64), len(individuals)))
-    return _seed_sequence_first_words(columns)
+    return np.array(
+        [
+            np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0]
+            for i in np.asarray(individuals).tolist()
+            for r in range(repeats)
+        ],
+        dtype=np.uint32,
+    )
 
 
 # -- observation statistics ------------------------------------------------------------------------

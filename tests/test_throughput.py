@@ -96,17 +96,18 @@ def test_bench_bad_threads_is_one_line_error():
     assert out.stderr.strip().startswith("error: --threads") and "Traceback" not in out.stderr
 
 
-@pytest.mark.parametrize(
-    "run_seed,generation,repeats", [(0, 0, 1), (7, None, 3), (2**40 + 5, 12, 2), (123456789, 999, 4)]
-)
-def test_rollout_seeds_equal_seed_sequence(run_seed, generation, repeats):
-    individuals = np.array([0, 1, 2, 5, 17, 1000, 2**31, 2**32 - 1])
-    head = [run_seed, 1] + ([] if generation is None else [generation + 1])
-    expected = np.array(
-        [np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0] for i in individuals for r in range(repeats)],
-        dtype=np.uint32,
-    )
-    np.testing.assert_array_equal(rollout_seeds(run_seed, generation, individuals, repeats, 1), expected)
+@pytest.mark.parametrize("run_seed,generation,repeats", [(0, 0, 1), (7, None, 3), (2**40 + 5, 12, 2)])
+def test_rollout_seeds_depend_on_the_rollout_only(run_seed, generation, repeats):
+    # a shard's seeds are the whole population's rows for its individuals, whatever the split;
+    # generations and streams differ, a fixed slot (generation None) does not change
+    whole = rollout_seeds(run_seed, generation, np.arange(10), repeats, 1).reshape(10, repeats)
+    shard = rollout_seeds(run_seed, generation, np.array([3, 4, 7]), repeats, 1).reshape(3, repeats)
+    np.testing.assert_array_equal(shard, whole[[3, 4, 7]])
+    assert len(np.unique(whole)) == whole.size
+    other_stream = rollout_seeds(run_seed, generation, np.arange(10), repeats, 0).reshape(10, repeats)
+    assert not np.any(other_stream == whole)
+    later = rollout_seeds(run_seed, None if generation is None else generation + 1, np.arange(10), repeats, 1)
+    assert np.array_equal(later.reshape(10, repeats), whole) == (generation is None)
 
 
 def plain_rollouts(config, genomes, generation, obs_norm):
