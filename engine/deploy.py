@@ -117,28 +117,6 @@ class Trajectory:
         """(N,) summed rewards."""
         return self.rewards.sum(axis=1)
 
-    def take(self, rows) -> Trajectory:
-        """The rollouts `rows` only (a new Trajectory sharing nothing mutable with this one)."""
-        rows = np.asarray(rows, int)
-
-        def pick(a):
-            return None if a is None else np.array(np.asarray(a)[rows])
-
-        return dataclasses.replace(
-            self,
-            seeds=pick(self.seeds),
-            rewards=pick(self.rewards),
-            terminated=pick(self.terminated),
-            alive=pick(self.alive),
-            actions=pick(self.actions),
-            weights=pick(self.weights),
-            qpos=pick(self.qpos),
-            info={k: pick(v) for k, v in self.info.items()},
-            final_info={k: pick(v) for k, v in self.final_info.items()},
-            nonfinite=pick(self.nonfinite),
-            weight_seeds=pick(self.weight_seeds),
-        )
-
     def rollout_weights(self, i: int) -> np.ndarray:
         """(L + 1, num_weights) weights of rollout i while it was alive (L = its length)."""
         if self.weights is None:
@@ -318,11 +296,9 @@ _POLICY_CACHE_SIZE = 4
 
 
 def _cached_policy(policy_config, obs_dim: int, act_dim: int, population: int, tau: int):
-    import dataclasses as _dc
-
     from engine.policies import build_policy
 
-    key = (repr(_dc.asdict(policy_config)), obs_dim, act_dim, population)
+    key = (repr(dataclasses.asdict(policy_config)), obs_dim, act_dim, population)
     net = _POLICIES.pop(key, None)
     if net is None:
         net = build_policy(policy_config, obs_dim, act_dim, population, update_every=tau)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -208,7 +207,3 @@ def _save_latest(
 def comparable_log(rows: list[dict]) -> list[dict]:
     """The log without its timing fields: identical across reruns of the same config and seed."""
     return [{k: v for k, v in row.items() if k not in TIMING_FIELDS} for row in rows]
-
-
-def dumps_row(row: dict) -> str:
-    return json.dumps(row)

@@ -199,10 +199,6 @@ class RayBackend(Backend):
         return self.workers or max(1, self.cluster_cpus() // max(1, threads_per_worker))
 
     # -- the backend -----------------------------------------------------------------------------
-    @property
-    def live_workers(self) -> int:
-        return len(self._actors)
-
     def _retryable(self):
         errors = self._ray.exceptions
         return tuple(
