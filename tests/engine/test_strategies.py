@@ -1,3 +1,6 @@
+"""The ES strategies of the registry: they improve, maximize, checkpoint and rank non-finite last;
+hyperparameters; user strategies."""
+
 import textwrap
 
 import numpy as np

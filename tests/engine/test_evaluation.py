@@ -1,11 +1,4 @@
-"""The throughput work: `run.py bench` end to end (tiny, no timing assertions), the lane-split
-evaluator against a plain rollout loop, thread-count independence, the vectorized seeds and the
-per-simulation observation statistics."""
-
-import json
-import subprocess
-import sys
-from pathlib import Path
+"""Evaluation of a generation: initial weights, episode modes, seeding, divergence, the lanes."""
 
 import numpy as np
 import pytest
@@ -16,84 +9,86 @@ from engine.evaluate import Evaluator, _ObsAccumulator, rollout_seeds
 from engine.normalization import RunningNorm, batch_statistics
 from engine.policies import build_policy
 
-ROOT = Path(__file__).resolve().parents[1]
 
-
-def test_bench_command_writes_the_report_as_json(tmp_path):
-    path = tmp_path / "report.json"
-    out = subprocess.run(
-        [
-            sys.executable,
-            "run.py",
-            "bench",
-            "--populations",
-            "4,6",
-            "--threads",
-            "1,2",
-            "--steps",
-            "4",
-            "--slow-steps",
-            "3",
-            "--repeats",
-            "1",
-            "--slow-max-population",
-            "4",
-            "--no-startup",
-            "--json",
-            str(path),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
+def small_config(**overrides):
+    options = {"generations": 3, "repeats": 1, "threads": 1, "strategy": {"population": 8}, "task": {"steps": 40}}
+    for key, value in overrides.items():
+        if isinstance(value, dict):
+            options.setdefault(key, {}).update(value)
+        else:
+            options[key] = value
+    return cfg.resolve(
+        task=options.pop("task_id", "Swimmer-v5"), condition=options.pop("condition", "E"), options=options
     )
-    assert out.returncode == 0, out.stderr
-    assert "b/a" in out.stdout and "command: python run.py bench" in out.stdout
-    report = json.loads(path.read_text())
-    rows = report["rows"]
-    assert [(row["P"], row["threads"]) for row in rows] == [(4, 1), (4, 2), (6, 1), (6, 2)]
-    for row in rows:
-        for key in (
-            "physics",
-            "physics_same_actions",
-            "engine",
-            "b_over_a",
-            "b_over_a_same",
-            "engine_us_per_individual_step",
-        ):
-            assert isinstance(row[key], float) and row[key] > 0, (key, row)
-        slow = row["P"] <= 4
-        for key in ("reference", "older", "b_over_c", "b_over_d"):
-            assert (isinstance(row[key], float) and row[key] > 0) if slow else row[key] is None, (key, row)
-        split = row["engine_cpu_split"]
-        assert set(split) == {"physics", "pool_obs_reward", "kernel", "setup", "engine_rest"}
-        assert split["physics"] > 0 and split["kernel"] > 0 and split["setup"] > 0, split
-        counters = row["physics_counters"]
-        assert set(counters) == {"random", "engine"} and all(c["nefc"] >= 0 for c in counters.values())
-    assert [m["P"] for m in report["memory"]] == [4, 6] and all(m["peak_rss_mib"] > 0 for m in report["memory"])
-    assert report["process_peak_rss_mib"] > 0 and "VmHWM" in report["memory_method"]
-    assert report["startup"] is None
-    assert not [p for p in tmp_path.iterdir() if p.name != "report.json"]
 
 
-def test_bench_kernels_still_runs():
-    out = subprocess.run(
-        [sys.executable, "run.py", "bench", "kernels", "--populations", "4", "--steps", "2", "--repeats", "1"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert out.returncode == 0, out.stderr
-    assert "ratio" in out.stdout
+def test_init_weight_range_reaches_the_evaluated_policies():
+    """policy.init_weight_range (the paper's switching runs train from U(-1, 1)) sets every rollout's W0."""
+    from engine.policies import build_policy
+    from kernels._common import initial_weights
+
+    wide = small_config(policy={"init_weight_range": 1.0})
+    net = build_policy(wide.policy, 8, 2, 3, threads=1)
+    net.reset(seed=[4, 5, 6])
+    expected = initial_weights(net.layer_shapes, 3, [4, 5, 6], 1.0)
+    for w, e in zip(net.weights(), expected):
+        np.testing.assert_allclose(w, e, rtol=1e-6)
+    assert max(np.abs(w).max() for w in net.weights()) > 0.1
+    genomes = np.random.default_rng(3).uniform(-1, 1, (4, Evaluator(small_config(), 4, threads=1).genome_size))
+    returns = {}
+    for r in (0.1, 1.0):
+        evaluator = Evaluator(small_config(policy={"init_weight_range": r}), 4, threads=1)
+        returns[r] = evaluator.evaluate(genomes, 0, RunningNorm(evaluator.obs_dim)).returns
+        evaluator.close()
+    assert not np.array_equal(returns[0.1], returns[1.0])
 
 
-def test_bench_bad_threads_is_one_line_error():
-    out = subprocess.run(
-        [sys.executable, "run.py", "bench", "--threads", "0"], cwd=ROOT, capture_output=True, text=True, timeout=120
-    )
-    assert out.returncode == 2
-    assert out.stderr.strip().startswith("error: --threads") and "Traceback" not in out.stderr
+# -- evaluation ----------------------------------------------------------------------------------
+def test_stop_and_reset_episode_modes():
+    """Random Hopper controllers fall: "stop" simulates fewer steps than "reset", which keeps going."""
+    counts = {}
+    for mode in ("stop", "reset"):
+        config = small_config(task_id="Hopper-v5", task={"steps": 150, "episode": mode})
+        evaluator = Evaluator(config, 8, threads=1)
+        genomes = np.random.default_rng(0).uniform(-1, 1, (8, evaluator.genome_size))
+        result = evaluator.evaluate(genomes, 0, RunningNorm(evaluator.obs_dim))
+        counts[mode] = result.env_steps
+        assert result.obs_delta[0] == result.env_steps  # one observation per step, before it
+        evaluator.close()
+    assert counts["reset"] == 8 * 150
+    assert counts["stop"] < counts["reset"]
+
+
+def test_same_seed_same_returns_and_repeats_differ():
+    config = small_config(repeats=2)
+    evaluator = Evaluator(config, 4, threads=1)
+    genomes = np.random.default_rng(1).uniform(-1, 1, (4, evaluator.genome_size))
+    norm = RunningNorm(evaluator.obs_dim)
+    first = evaluator.evaluate(genomes, 3, norm)
+    second = evaluator.evaluate(genomes, 3, norm)
+    np.testing.assert_array_equal(first.returns, second.returns)
+    assert not np.array_equal(first.returns[:, 0], first.returns[:, 1])  # repeats see other noise
+    shard = evaluator.evaluate(genomes, 3, norm)  # the same individuals as their own shard
+    evaluator.close()
+    part = Evaluator(config, 2, threads=1)
+    half = part.evaluate(genomes[2:], 3, norm, individuals=np.array([2, 3]))
+    part.close()
+    np.testing.assert_array_equal(half.returns, shard.returns[2:])
+
+
+def test_diverging_individuals_rank_last_without_nan():
+    config = small_config(condition="A", policy={"normalization": "oja"}, task={"steps": 200})
+    evaluator = Evaluator(config, 4, threads=1)
+    genomes = np.random.default_rng(2).uniform(-1, 1, (4, evaluator.genome_size))
+    eta_blocks = [(5 * 8 * 16 - 8 * 16, 5 * 8 * 16), (5 * 8 * 16 + 4 * 32, 5 * 8 * 16 + 5 * 32)]
+    for start, stop in eta_blocks:
+        genomes[:, start:stop] = 0.05  # Oja's decay with a small positive rate stays bounded
+        genomes[1, start:stop] = -60.0  # a large negative rate overflows float32
+    result = evaluator.evaluate(genomes, 0, RunningNorm(evaluator.obs_dim))
+    evaluator.close()
+    assert result.nonfinite.tolist() == [False, True, False, False]
+    assert result.fitness[1] == -np.inf and np.isfinite(result.fitness[[0, 2, 3]]).all()
+    assert np.isfinite(result.returns).all() and np.isfinite(result.obs_delta[1]).all()
 
 
 @pytest.mark.parametrize("run_seed,generation,repeats", [(0, 0, 1), (7, None, 3), (2**40 + 5, 12, 2)])
@@ -147,6 +142,7 @@ def plain_rollouts(config, genomes, generation, obs_norm):
     return returns.reshape(n, repeats), state
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "task_id,episode,repeats,steps",
     [("HalfCheetah-v5", "stop", 2, 60), ("Hopper-v5", "stop", 1, 120), ("Hopper-v5", "reset", 1, 120)],
@@ -215,34 +211,3 @@ def test_obs_accumulator_matches_batch_statistics_and_drops_nonfinite_rows():
     assert split[0] == count
     np.testing.assert_array_equal(split[1], mean)
     np.testing.assert_array_equal(split[2], m2)
-
-
-def test_physics_counters_are_mujocos_own():
-    """The bench's contact / constraint / solver-iteration means equal plain MjData stepping."""
-    import mujoco
-
-    from benchmarks.throughput.ways import ACTION_BATCHES, Physics, count_physics
-
-    physics = Physics("HalfCheetah-v5", 3, 1, 30, seed=5, kwargs={})
-    try:
-        counts = count_physics(physics)
-        pool = physics.split.pools[0]
-        pool.reset(np.arange(3) + 5)  # the state count_physics started from
-        qpos, qvel = pool.sims.qpos.copy(), pool.sims.qvel.copy()
-        model = pool.models[0]
-        sums = dict(ncon=0.0, nefc=0.0, solver_niter=0.0)
-        for i in range(3):
-            data = mujoco.MjData(model)
-            data.qpos[:], data.qvel[:] = qpos[i], qvel[i]
-            mujoco.mj_forward(model, data)
-            for t in range(30):
-                data.ctrl[:] = physics.actions[0][t % ACTION_BATCHES][i]
-                mujoco.mj_step(model, data, nstep=pool.task.frame_skip)
-                sums["ncon"] += data.ncon
-                sums["nefc"] += data.nefc
-                sums["solver_niter"] += data.solver_niter[0]
-    finally:
-        physics.close()
-    for name, total in sums.items():
-        assert counts[name] == pytest.approx(total / 90), name
-    assert counts["ncon"] > 0  # the cheetah touches the floor

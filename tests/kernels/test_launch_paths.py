@@ -1,51 +1,9 @@
-"""`python run.py bench kernels` runs end to end (tiny settings; no timing assertions), and the
-launch paths it measures (fast launch, parallel and adaptive builds, vector_tanh) compute what the
-plain serial kernel computes."""
-
-import json
-import subprocess
-import sys
-from pathlib import Path
+"""The kernels' launch paths: serial, parallel and adaptive builds and the fast launch agree bit for bit."""
 
 import numpy as np
 import pytest
 
 import kernels
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def run(*args):
-    return subprocess.run([sys.executable, "run.py", "bench", *args], cwd=ROOT, capture_output=True, text=True)
-
-
-def test_bench_kernels_writes_json_rows(tmp_path):
-    path = tmp_path / "rows.json"
-    out = run("kernels", "--populations", "8,16", "--steps", "5", "--repeats", "1", "--json", str(path))
-    assert out.returncode == 0, out.stderr
-    assert "ratio" in out.stdout
-    rows = json.loads(path.read_text())
-    assert [row["P"] for row in rows] == [8, 16]
-    for row in rows:
-        assert set(row) == {"P", "taichi_us", "numpy_us", "ratio"}
-        assert all(isinstance(row[key], float) and row[key] > 0 for key in ("taichi_us", "numpy_us", "ratio"))
-    assert not [p for p in tmp_path.iterdir() if p.name != "rows.json"]  # no temp file left behind
-
-
-def test_bench_help_lists_kernels():
-    out = run("--help")
-    assert out.returncode == 0, out.stderr
-    assert "kernels" in out.stdout
-
-
-def test_bad_populations_is_one_line_error():
-    out = run("kernels", "--populations", "8,x")
-    assert out.returncode != 0
-    assert out.stderr.strip().startswith("error: --populations")
-    assert "Traceback" not in out.stderr
-
-
-# -- the launch paths that `bench kernels` measures compute what the plain serial kernel does --------
 
 
 def _small_adaptive(cls):
@@ -69,6 +27,8 @@ POLICIES = {
     "static": lambda cls, P, threads: cls((5, 7, 3), P, bias=True, threads=threads),
     "gru": lambda cls, P, threads: cls(5, 4, 3, P, threads=threads),
 }
+
+
 CLASSES = {"hebbian": kernels.HebbianMLP, "static": kernels.StaticMLP, "gru": kernels.GRUPolicy}
 
 

@@ -1,8 +1,13 @@
+"""The command line itself: `run.py --help` lists every command group."""
+
 import subprocess
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+import pytest
+
+from tests.helpers import ROOT
+
+pytestmark = pytest.mark.slow  # subprocesses / long end-to-end runs: `pytest -m "not slow"` skips them
 
 
 def test_help_lists_group():

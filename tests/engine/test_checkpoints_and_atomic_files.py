@@ -1,3 +1,5 @@
+"""Checkpoints without pickle and the atomic writer: round trips, crashes mid-write, refused payloads, RNG state."""
+
 import json
 import os
 import zipfile

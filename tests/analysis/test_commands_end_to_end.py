@@ -9,6 +9,8 @@ from click.testing import CliRunner
 
 import run as run_py
 
+pytestmark = pytest.mark.slow  # subprocesses / long end-to-end runs: `pytest -m "not slow"` skips them
+
 EVOLVE = [
     "evolve",
     "--condition",

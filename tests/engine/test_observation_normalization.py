@@ -1,3 +1,5 @@
+"""RunningNorm: Chan's merge against numpy, worker deltas, non-finite rows, normalize, state round trips."""
+
 import numpy as np
 import pytest
 

@@ -8,7 +8,6 @@ import logging
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,8 +18,8 @@ from engine.backends import LocalBackend, shard_ranges
 from engine.checkpoint import load_checkpoint
 from engine.evolve import comparable_log, evolve
 from engine.normalization import RunningNorm
+from tests.helpers import ROOT, run_cli
 
-ROOT = Path(__file__).resolve().parents[1]
 # Rollouts long enough (a shard takes ~1 s here) that a generation is still running when a test
 # kills a node.
 OPTIONS = {
@@ -36,12 +35,6 @@ OPTIONS = {
 def run_config(**options):
     merged = {**OPTIONS, **options}
     return cfg.resolve(task="Swimmer-v5", condition="E", options=merged)
-
-
-def run_cli(*args, timeout=120, **kwargs):
-    return subprocess.run(
-        [sys.executable, "run.py", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout, **kwargs
-    )
 
 
 def one_line(stderr: str) -> str:
@@ -61,6 +54,7 @@ def test_shard_ranges_are_contiguous_and_balanced():
         run_config(backend={"shards": 9})
 
 
+@pytest.mark.slow
 def test_local_shards_give_the_same_rollouts(tmp_path):
     """Shards change nothing but the rounding of the merged observation statistics."""
     config = run_config(generations=1, task={"steps": 60})
@@ -76,6 +70,7 @@ def test_local_shards_give_the_same_rollouts(tmp_path):
     np.testing.assert_allclose(results[1].obs_delta[1], results[3].obs_delta[1], rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_backend_ray_without_ray_says_how_to_install(tmp_path):
     code = (
         "import runpy, sys; sys.modules['ray'] = None; "
@@ -88,11 +83,13 @@ def test_backend_ray_without_ray_says_how_to_install(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_ray_options_need_the_ray_backend(tmp_path):
     result = run_cli("evolve", "--workers", "2", "--out", str(tmp_path / "r"))
     assert result.returncode == 2 and "--backend ray" in one_line(result.stderr)
 
 
+@pytest.mark.slow
 def test_unreachable_ray_address_is_one_line_and_prompt(tmp_path):
     pytest.importorskip("ray")
     started = time.perf_counter()
@@ -141,6 +138,7 @@ def assert_same_run(out, reference):
         np.testing.assert_array_equal(mine[key], arrays[key], err_msg=key)
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_local_log_bit_for_bit(cluster, reference, tmp_path):
     from engine.backends import RayBackend
 
@@ -150,6 +148,7 @@ def test_ray_backend_gives_the_local_log_bit_for_bit(cluster, reference, tmp_pat
     assert_same_run(tmp_path / "ray", reference)
 
 
+@pytest.mark.slow
 def test_node_killed_mid_generation_costs_a_shard_retry_only(cluster, reference, tmp_path, monkeypatch):
     import ray
 
@@ -178,6 +177,7 @@ def test_node_killed_mid_generation_costs_a_shard_retry_only(cluster, reference,
     assert_same_run(tmp_path / "ray", reference)
 
 
+@pytest.mark.slow
 def test_no_worker_left_stops_with_one_line_and_a_resumable_checkpoint(cluster, reference, tmp_path):
     """Through run.py: the last worker node dies; the run stops, then resumes (here locally)."""
     out = tmp_path / "ray"

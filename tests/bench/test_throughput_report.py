@@ -1,0 +1,121 @@
+"""`run.py bench` (throughput): the report, its JSON, bad options, MuJoCo's counters."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tests.helpers import ROOT
+
+
+@pytest.mark.slow
+def test_bench_command_writes_the_report_as_json(tmp_path):
+    path = tmp_path / "report.json"
+    out = subprocess.run(
+        [
+            sys.executable,
+            "run.py",
+            "bench",
+            "--populations",
+            "4,6",
+            "--threads",
+            "1,2",
+            "--steps",
+            "4",
+            "--slow-steps",
+            "3",
+            "--repeats",
+            "1",
+            "--slow-max-population",
+            "4",
+            "--no-startup",
+            "--json",
+            str(path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "b/a" in out.stdout and "command: python run.py bench" in out.stdout
+    report = json.loads(path.read_text())
+    rows = report["rows"]
+    assert [(row["P"], row["threads"]) for row in rows] == [(4, 1), (4, 2), (6, 1), (6, 2)]
+    for row in rows:
+        for key in (
+            "physics",
+            "physics_same_actions",
+            "engine",
+            "b_over_a",
+            "b_over_a_same",
+            "engine_us_per_individual_step",
+        ):
+            assert isinstance(row[key], float) and row[key] > 0, (key, row)
+        slow = row["P"] <= 4
+        for key in ("reference", "older", "b_over_c", "b_over_d"):
+            assert (isinstance(row[key], float) and row[key] > 0) if slow else row[key] is None, (key, row)
+        split = row["engine_cpu_split"]
+        assert set(split) == {"physics", "pool_obs_reward", "kernel", "setup", "engine_rest"}
+        assert split["physics"] > 0 and split["kernel"] > 0 and split["setup"] > 0, split
+        counters = row["physics_counters"]
+        assert set(counters) == {"random", "engine"} and all(c["nefc"] >= 0 for c in counters.values())
+    assert [m["P"] for m in report["memory"]] == [4, 6] and all(m["peak_rss_mib"] > 0 for m in report["memory"])
+    assert report["process_peak_rss_mib"] > 0 and "VmHWM" in report["memory_method"]
+    assert report["startup"] is None
+    assert not [p for p in tmp_path.iterdir() if p.name != "report.json"]
+
+
+@pytest.mark.slow
+def test_bench_kernels_still_runs():
+    out = subprocess.run(
+        [sys.executable, "run.py", "bench", "kernels", "--populations", "4", "--steps", "2", "--repeats", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "ratio" in out.stdout
+
+
+@pytest.mark.slow
+def test_bench_bad_threads_is_one_line_error():
+    out = subprocess.run(
+        [sys.executable, "run.py", "bench", "--threads", "0"], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 2
+    assert out.stderr.strip().startswith("error: --threads") and "Traceback" not in out.stderr
+
+
+def test_physics_counters_are_mujocos_own():
+    """The bench's contact / constraint / solver-iteration means equal plain MjData stepping."""
+    import mujoco
+
+    from benchmarks.throughput.ways import ACTION_BATCHES, Physics, count_physics
+
+    physics = Physics("HalfCheetah-v5", 3, 1, 30, seed=5, kwargs={})
+    try:
+        counts = count_physics(physics)
+        pool = physics.split.pools[0]
+        pool.reset(np.arange(3) + 5)  # the state count_physics started from
+        qpos, qvel = pool.sims.qpos.copy(), pool.sims.qvel.copy()
+        model = pool.models[0]
+        sums = dict(ncon=0.0, nefc=0.0, solver_niter=0.0)
+        for i in range(3):
+            data = mujoco.MjData(model)
+            data.qpos[:], data.qvel[:] = qpos[i], qvel[i]
+            mujoco.mj_forward(model, data)
+            for t in range(30):
+                data.ctrl[:] = physics.actions[0][t % ACTION_BATCHES][i]
+                mujoco.mj_step(model, data, nstep=pool.task.frame_skip)
+                sums["ncon"] += data.ncon
+                sums["nefc"] += data.nefc
+                sums["solver_niter"] += data.solver_niter[0]
+    finally:
+        physics.close()
+    for name, total in sums.items():
+        assert counts[name] == pytest.approx(total / 90), name
+    assert counts["ncon"] > 0  # the cheetah touches the floor

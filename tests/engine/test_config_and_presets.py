@@ -1,0 +1,78 @@
+"""Run configs: the presets are the paper's conditions, bad keys and values are one line, policy kinds."""
+
+import pytest
+
+from engine import config as cfg
+from tests.helpers import run_cli
+
+
+# -- configs -----------------------------------------------------------------------------------
+def test_presets_resolve_to_the_paper_conditions():
+    expected = {"A": ("none", 1, 1), "B": ("max", 1, 1), "C": ("max", 1, 4), "D": ("max", 10, 1), "E": ("max", 10, 4)}
+    for name, (normalization, window, tau) in expected.items():
+        policy = cfg.resolve(task="HalfCheetah-v5", condition=name).policy
+        assert (policy.normalization, policy.window, policy.update_every) == (normalization, window, tau)
+    config = cfg.resolve(task="HalfCheetah-v5", condition="E")
+    assert (config.strategy.population, config.repeats, config.task.steps, config.generations) == (128, 4, 1000, 1000)
+    assert cfg.resolve(task="Swimmer-v5").generations == 500
+    assert cfg.resolve(task="Ant-v5").strategy.name == "openai-es"
+    assert cfg.resolve(task="Ant-v5").strategy.population == 512
+
+
+def test_hebb_hz_sets_update_every_from_the_control_rate():
+    policy = cfg.PolicyConfig(hebb_hz=5.0)
+    assert cfg.update_every(policy, dt=0.05) == 4  # HalfCheetah: 20 Hz / 5 Hz
+    assert cfg.update_every(cfg.PolicyConfig(hebb_hz=20.0), dt=0.05) == 1
+    assert cfg.update_every(cfg.PolicyConfig(hebb_hz=3.0), dt=0.05) == 6  # floor(6.67)
+    assert cfg.update_every(cfg.PolicyConfig(update_every=7), dt=0.05) == 7
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--set", "policy.windw=3"], "policy.windw"),
+        (["--set", "policy.window=abc"], "policy.window"),
+        (["--set", "policy.window=0"], "policy.window"),
+        (["--condition", "Z"], "condition"),
+        (["--task", "Nope-v1"], "task.id"),
+        (["--strategy", "no-such-es"], "strategy"),
+        (["--set", "task.episode=forever"], "task.episode"),
+        (["--population", "1"], "strategy.population"),
+        (["--set", "policy.init_weight_range=0"], "policy.init_weight_range"),
+    ],
+)
+def test_bad_config_is_one_line_and_exit_code_2(args, needle, tmp_path):
+    result = run_cli("evolve", "--out", str(tmp_path / "run"), *args, timeout=120)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    "task,obs,act,static_bias,gru",
+    [("Swimmer-v5", 8, 2, 805, 782), ("Hopper-v5", 11, 3, 1113, 1137), ("HalfCheetah-v5", 17, 6, 1830, 1893)],
+)
+def test_baseline_presets_match_the_papers_parameter_counts(task, obs, act, static_bias, gru):
+    from engine.policies import genome_size
+
+    han = genome_size(cfg.resolve(task=task, condition="E").policy, obs, act)
+    assert genome_size(cfg.resolve(task=task, condition="static").policy, obs, act) == han
+    assert genome_size(cfg.resolve(task=task, condition="static-bias").policy, obs, act) == static_bias
+    assert genome_size(cfg.resolve(task=task, condition="gru").policy, obs, act) == gru
+
+
+@pytest.mark.parametrize("kind", ["hebbian", "static", "gru"])
+def test_every_policy_kind_is_registered_and_builds_the_genome_size_it_reports(kind):
+    from engine.policies import POLICY_KINDS, build_policy, genome_size
+
+    assert set(POLICY_KINDS) == {"hebbian", "static", "gru"}
+    for bias in (False, True):
+        policy = cfg.PolicyConfig(kind=kind, hidden=0, bias=bias)
+        net = build_policy(policy, 11, 3, population=2, threads=1)
+        try:
+            assert net.genome_size == genome_size(policy, 11, 3)
+            assert net.genome_size == POLICY_KINDS[kind].count_parameters(policy, tuple(net.sizes))
+        finally:
+            net.close()
