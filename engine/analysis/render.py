@@ -10,8 +10,10 @@ before it spends time on the deployment), reads one JSON line {"job": "job.npz",
 
 from __future__ import annotations
 
+import io
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -43,15 +45,24 @@ def _camera(model):
 
 
 def write_frames(frames, out: Path, fps: float) -> None:
+    """Encode the frames as a GIF (or an MP4 through imageio-ffmpeg) and write `out` atomically."""
+    from engine.files import atomic_write_bytes
+
     if out.suffix.lower() == ".mp4":
         import imageio.v2 as imageio
 
-        imageio.mimsave(out, frames, fps=fps)
+        with tempfile.TemporaryDirectory() as tmp:  # ffmpeg writes to a path
+            path = Path(tmp) / out.name
+            imageio.mimsave(path, frames, fps=fps)
+            atomic_write_bytes(out, path.read_bytes())
         return
     from PIL import Image
 
     images = [Image.fromarray(f) for f in frames]
-    images[0].save(out, save_all=True, append_images=images[1:], duration=max(1, int(round(1000.0 / fps))), loop=0)
+    gif = io.BytesIO()
+    duration = max(1, int(round(1000.0 / fps)))
+    images[0].save(gif, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0)
+    atomic_write_bytes(out, gif.getvalue())
 
 
 def main(spec: dict) -> int:
