@@ -190,6 +190,11 @@ class Go1Walk(Task):
         for buf in (self._steps, self._vx_sum, self._air, self._air_sum, self._air_count):
             buf[ids] = 0
 
+    def on_seed(self, ids):
+        # a fresh start reports no previous episode (Gymnasium's determinism check after reset(seed))
+        self._last_velocity[ids] = 0.0
+        self._last_air_time[ids] = 0.0
+
     # ---- step -----------------------------------------------------------------------------------
 
     @staticmethod

@@ -119,8 +119,10 @@ class Pool:
         self.sims.reset(ids)
         qpos, qvel = self.sims.qpos, self.sims.qvel
         nmodels = len(self.models)
+        seeded = []
         for i, seed in zip(sel.tolist(), seeds):
             if seed is not None:
+                seeded.append(i)
                 if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
                     raise ValueError(f"seeds must be non-negative ints or None, got {seed!r}")
                 self._rngs[i] = seeding.np_random(int(seed))[0]
@@ -138,6 +140,8 @@ class Pool:
         for extra in self._extras.values():
             extra[sel] = 0
         self.task.on_reset(sel)
+        if seeded:
+            self.task.on_seed(np.array(seeded, np.intp))
         out = self._obs[:n]
         self.task._get_obs(Frame(self.sims, ids), out)
         return out

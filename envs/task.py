@@ -234,6 +234,10 @@ class Task:
     def on_reset(self, ids: np.ndarray) -> None:
         """Called after the simulations ids were reset (ids: int array)."""
 
+    def on_seed(self, ids: np.ndarray) -> None:
+        """Called after `on_reset` for the simulations whose generator was seeded anew: a fresh
+        start (Gymnasium's reset(seed=...)), so whatever the task keeps across episodes is forgotten."""
+
     # ---- step -----------------------------------------------------------------------------------
 
     def before_step(self, frame: Frame) -> Any:
