@@ -39,7 +39,8 @@ class _MutilationConfig:
 
     #: leg whose ankle capsule is shortened: "none", "FR", "FL", "RL" or "RR" (see LEG_GEOMS).
     leg: str = "none"
-    #: several legs spread over the simulations (sim i gets legs[i % len(legs)]); overrides leg.
+    #: several legs spread over the simulations (sim i gets legs[v_i % len(legs)], v_i its variant
+    #: index: i in a plain pool, the rollout's repeat in training); overrides leg.
     legs: Sequence[str] | None = None
     #: remaining fraction of the ankle capsule's length (its cylinder, 0.566 m in the stock model).
     shin_fraction: float = 0.25
@@ -131,12 +132,12 @@ class AntMutilated(Ant):
     def model_xml(self) -> str:
         return self.variant_xml(self.legs[0])
 
-    def build_models(self, num_envs: int) -> list[mujoco.MjModel]:
-        variants = {leg: self.compile(self.variant_xml(leg)) for leg in dict.fromkeys(self.legs)}
-        self.sim_legs = tuple(self.legs[i % len(self.legs)] for i in range(num_envs))
-        if len(variants) == 1:
-            return [variants[self.legs[0]]]
-        return [variants[leg] for leg in self.sim_legs]
+    def build_models(self, num_envs: int, variants: np.ndarray) -> list[mujoco.MjModel]:
+        models = {leg: self.compile(self.variant_xml(leg)) for leg in dict.fromkeys(self.legs)}
+        self.sim_legs = tuple(self.legs[int(v) % len(self.legs)] for v in variants)
+        if len(models) == 1:
+            return [models[self.legs[0]]]
+        return [models[leg] for leg in self.sim_legs]
 
     def setup(self, sims):
         super().setup(sims)

@@ -61,14 +61,19 @@ class Pool:
     and actions, bit for bit.
     """
 
-    def __init__(self, task: Task, num_envs: int, threads: int | None = None):
+    def __init__(self, task: Task, num_envs: int, threads: int | None = None, variants=None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         self.task = task
         self.task_id = task.task_id
         self.num_envs = n = int(num_envs)
         self.threads = resolve_threads(threads, n)
-        models = task.build_models(n)
+        if variants is None:
+            variants = np.arange(n)
+        variants = np.asarray(variants)
+        if variants.shape != (n,) or not np.issubdtype(variants.dtype, np.integer) or (variants < 0).any():
+            raise ValueError(f"variants must be {n} non-negative ints (one per simulation), got {variants!r}")
+        models = task.build_models(n, variants)
         if len(models) not in (1, n):
             raise ValueError(f"{type(task).__name__}.build_models returned {len(models)} models, need 1 or {n}")
         self.models = tuple(models)
@@ -251,6 +256,7 @@ class Pool:
         return f"Pool({self.task_id!r}, num_envs={self.num_envs}, threads={self.threads})"
 
 
-def make_pool(task_id: str, num_envs: int, threads: int | None = None, **task_kwargs: Any) -> Pool:
-    """A `Pool` of num_envs simulations of the registered task task_id (see the module docstring)."""
-    return Pool(task_class(task_id)(**task_kwargs), num_envs, threads)
+def make_pool(task_id: str, num_envs: int, threads: int | None = None, variants=None, **task_kwargs: Any) -> Pool:
+    """A `Pool` of num_envs simulations of the registered task task_id (see the module docstring);
+    variants: each simulation's variant index (`Task.build_models`), default 0..num_envs-1."""
+    return Pool(task_class(task_id)(**task_kwargs), num_envs, threads, variants)

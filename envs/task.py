@@ -13,7 +13,8 @@ from the batch's arrays. Subclass `Task` and decorate it with `register_task`::
         needs_rne_post_constraint = False   # True: cfrc_ext/cacc/cfrc_int after every step
 
         def model_xml(self) -> str                        # (a) XML text, edited at will
-        def build_models(self, num_envs) -> list[MjModel] # (a) one model, or one per simulation
+        def build_models(self, num_envs, variants) -> list[MjModel]
+                                                          # (a) one model, or one per simulation
                                                           #     (variants with MjData's layout)
         def observation_size(self, model) -> int
         def reset_state(self, rng, model, init_qpos, init_qvel) -> (qpos, qvel)
@@ -205,8 +206,14 @@ class Task:
         """Compile MJCF text; relative file references resolve against the stock XML's folder."""
         return mujoco.MjModel.from_xml_string(xml)
 
-    def build_models(self, num_envs: int) -> list[mujoco.MjModel]:
-        """One model for all simulations, or num_envs models with the same MjData layout."""
+    def build_models(self, num_envs: int, variants: np.ndarray) -> list[mujoco.MjModel]:
+        """One model for all simulations, or num_envs models with the same MjData layout.
+
+        variants: (num_envs,) ints, each simulation's variant index: a task with several bodies
+        (AntMutilated's legs) gives simulation i the body of variants[i]. The pool's default is
+        0..num_envs-1; the evaluator passes each simulation's repeat index, so that the body a
+        rollout gets depends on its repeat only, not on the lane, shard or worker that runs it.
+        """
         return [self.compile(self.model_xml())]
 
     def observation_size(self, model: mujoco.MjModel) -> int:

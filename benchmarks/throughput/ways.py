@@ -82,7 +82,9 @@ class _SplitPools:
         self.pools = []
         try:
             for start, stop in self.bounds:
-                self.pools.append(envs.make_pool(task, stop - start, threads=1, **kwargs))
+                # the engine's variants: the repeat index, and the benchmark runs one repeat
+                variants = np.zeros(stop - start, int)
+                self.pools.append(envs.make_pool(task, stop - start, threads=1, variants=variants, **kwargs))
         except BaseException:
             self.close()
             raise

@@ -72,7 +72,7 @@ def main(spec: dict) -> int:
     from envs import task_class
 
     task = task_class(spec["task_id"])(**spec["task_kwargs"])
-    model = task.build_models(1)[0]
+    model = task.build_models(1, np.zeros(1, int))[0]
     data = mujoco.MjData(model)
     try:
         renderer = _renderer(model, spec["width"], spec["height"])

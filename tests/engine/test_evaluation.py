@@ -211,3 +211,30 @@ def test_obs_accumulator_matches_batch_statistics_and_drops_nonfinite_rows():
     assert split[0] == count
     np.testing.assert_array_equal(split[1], mean)
     np.testing.assert_array_equal(split[2], m2)
+
+
+@pytest.mark.slow
+def test_a_rollouts_leg_depends_on_its_repeat_only_at_1_2_and_3_threads(tmp_path):
+    # han/AntMutilated-v0 with legs none/FR/FL: repeat r of every individual runs legs[r % 3], whatever
+    # the lane split, and the logs are the same at 1, 2 and 3 threads (shards: 2 as well)
+    from engine.evolve import comparable_log, evolve
+    from engine.runs import read_log
+
+    legs = ["none", "FR", "FL"]
+    options = dict(task_id="han/AntMutilated-v0", repeats=6, generations=2, strategy={"population": 2})
+    options["task"] = {"steps": 20, "kwargs": {"legs": legs}}
+    logs = []
+    for threads, shards in ((1, 1), (2, 1), (3, 1), (2, 2)):
+        config = small_config(**options, threads=threads, backend={"shards": shards})
+        evaluator = Evaluator(config, 2, threads=threads)
+        try:
+            sim_legs = [leg for lane in evaluator.lanes for leg in lane.pool.task.sim_legs]
+        finally:
+            evaluator.close()
+        assert sim_legs == [legs[s % 6 % 3] for s in range(12)], threads
+        evolve(config, tmp_path / f"t{threads}-{shards}")
+        logs.append(comparable_log(read_log(tmp_path / f"t{threads}-{shards}")))
+    assert logs[0] == logs[1] == logs[2]
+    # shards merge the observation statistics in another order (last bits of the normalizer), so
+    # only the first generation, evaluated with the empty normalizer, must agree exactly
+    assert logs[3][0] == logs[0][0]

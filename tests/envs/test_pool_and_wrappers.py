@@ -232,7 +232,7 @@ class _TwoCheetahs(HalfCheetah):
 
     task_id = "test/TwoCheetahs"
 
-    def build_models(self, num_envs):
+    def build_models(self, num_envs, variants):
         light = self.compile(self.model_xml())
         heavy = _heavier(self, light)
         return [light if i % 2 == 0 else heavy for i in range(num_envs)]
@@ -244,7 +244,7 @@ class _TwoAnts(Ant):
 
     task_id = "test/TwoAnts"
 
-    def build_models(self, num_envs):
+    def build_models(self, num_envs, variants):
         light = self.compile(self.model_xml())
         heavy = _heavier(self, light)
         return [light if i % 2 == 0 else heavy for i in range(num_envs)]
