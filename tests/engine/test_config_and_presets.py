@@ -76,3 +76,34 @@ def test_every_policy_kind_is_registered_and_builds_the_genome_size_it_reports(k
             assert net.genome_size == POLICY_KINDS[kind].count_parameters(policy, tuple(net.sizes))
         finally:
             net.close()
+
+
+def test_task_presets_train_as_the_authors_did():
+    for task, generations in (
+        ("Swimmer-v5", 500),
+        ("Hopper-v5", 1000),
+        ("HalfCheetah-v5", 1000),
+        ("Walker2d-v5", 1000),
+    ):
+        c = cfg.resolve(task=task, condition="E")
+        assert (c.task.episode, c.init_weights, c.repeats, c.task.steps) == ("reset", "per-slot", 4, 1000), task
+        assert (c.strategy.name, c.strategy.population, c.generations) == ("simple-es", 128, generations), task
+    # --set task.episode=stop gives the standard episodic return back
+    assert cfg.resolve(task="Hopper-v5", assignments=("task.episode=stop",)).task.episode == "stop"
+    for task, generations in (("Ant-v5", 1000), ("han/Go1Walk-v0", 500), ("han/AntMutilated-v0", 500)):
+        c = cfg.resolve(task=task, condition="E20")
+        assert (c.init_weights, c.strategy.name, c.strategy.population, c.generations) == (
+            "per-rollout",
+            "openai-es",
+            512,
+            generations,
+        ), task
+        assert (c.policy.window, c.policy.update_every) == (20, 10)
+    mutilated = cfg.resolve(task="han/AntMutilated-v0")
+    assert (
+        mutilated.task.steps == 500
+        and mutilated.repeats == 12
+        and mutilated.task.kwargs["legs"] == ["none", "FR", "FL"]
+    )
+    velocity = cfg.resolve(task="han/VelocityCheetah-v0", condition="E")
+    assert velocity.generations == 1000 and velocity.policy.init_weight_range == 1.0
