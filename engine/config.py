@@ -43,8 +43,9 @@ class TaskConfig:
 class PolicyConfig:
     kind: str = "hebbian"
     """Controller: a policy kind of `engine.policies`: "hebbian" (HNN/HAN), "static" (evolved MLP), "gru"."""
-    hidden: int = 16
-    """Hidden units (one hidden layer; the GRU's state size); 0: match the HAN's parameter count."""
+    hidden: int | list = 16
+    """Hidden units: one layer's width, or a list of widths (e.g. [32, 32]; HAN and static MLP), the GRU's
+    state size; 0: match the HAN's parameter count."""
     normalization: str = "max"
     """Hebbian weight normalization: "max" (HAN), "none" (plain HNN), "clip" or "oja"."""
     window: int = 1
@@ -146,6 +147,10 @@ def _coerce(key: str, value: Any, kind: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{key} must be a string; got {value!r}")
         return value
+    if kind == int | list:  # a width or a list of widths
+        if isinstance(value, list):
+            return [_coerce(f"{key}[{i}]", v, int) for i, v in enumerate(value)]
+        return _coerce(key, value, int)
     if kind is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{key} must be a table of key = value; got {value!r}")
@@ -277,7 +282,13 @@ def validate(config: EvolveConfig) -> EvolveConfig:
     _check_choice("policy.normalization", policy.normalization, NORMALIZATIONS)
     _check_choice("policy.rule", policy.rule, RULES)
     _check_choice("policy.dtype", policy.dtype, tuple(DTYPES))
-    _check_min("policy.hidden", policy.hidden, 0)
+    if isinstance(policy.hidden, list):
+        if not policy.hidden or min(policy.hidden) < 1:
+            raise ConfigError(f"policy.hidden as a list must hold widths >= 1; got {policy.hidden!r}")
+        if policy.kind == "gru":
+            raise ConfigError(f"policy.hidden must be one width for policy.kind 'gru'; got {policy.hidden!r}")
+    else:
+        _check_min("policy.hidden", policy.hidden, 0)
     _check_min("policy.window", policy.window, 1)
     _check_min("policy.update_every", policy.update_every, 1)
     _check_min("policy.hebb_hz", policy.hebb_hz, 0.0)

@@ -28,6 +28,7 @@ __all__ = [
     "han_parameter_count",
     "initial_mean",
     "policy_kind",
+    "policy_sizes",
     "register_policy_kind",
     "resolved_hidden",
 ]
@@ -46,7 +47,7 @@ class PolicyKind:
     """Its weights change during a rollout (the analyses of weight dynamics apply)."""
     build: Callable[..., Any]
     """(policy, sizes, population, dtype, threads, update_every) -> the kernels policy; sizes are
-    (obs_dim, hidden, act_dim) and update_every the resolved tau."""
+    (obs_dim, hidden widths..., act_dim) and update_every the resolved tau."""
     count_parameters: Callable[[PolicyConfig, tuple[int, int, int]], int]
     """(policy, sizes) -> genome size: the kernels class's own count_parameters."""
     paper_hidden: Mapping[tuple[int, int], int] = field(default_factory=dict)
@@ -122,9 +123,17 @@ def han_parameter_count(obs_dim: int, act_dim: int) -> int:
     return kernels.HebbianMLP.count_parameters((obs_dim, HAN_HIDDEN, act_dim), "eta_abcd")
 
 
+def policy_sizes(policy: PolicyConfig, obs_dim: int, act_dim: int) -> tuple[int, ...]:
+    """(obs_dim, hidden widths..., act_dim) of the network policy builds."""
+    hidden = policy.hidden if isinstance(policy.hidden, list) else [resolved_hidden(policy, obs_dim, act_dim)]
+    return (obs_dim, *hidden, act_dim)
+
+
 def resolved_hidden(policy: PolicyConfig, obs_dim: int, act_dim: int) -> int:
-    """policy.hidden, or for hidden = 0 the paper's size for this kind and task, else the size
-    whose genome is nearest the HAN's parameter count (the smaller on a tie)."""
+    """One hidden width: policy.hidden, or for hidden = 0 the paper's size for this kind and task,
+    else the size whose genome is nearest the HAN's parameter count (the smaller on a tie)."""
+    if isinstance(policy.hidden, list):
+        raise ValueError(f"policy.hidden {policy.hidden} is a list of widths: use policy_sizes")
     if policy.hidden > 0:
         return policy.hidden
     kind = policy_kind(policy)
@@ -147,7 +156,7 @@ def build_policy(
     update_every: int | None = None,
 ):
     """The kernels policy of `policy.kind` for `population` individuals."""
-    sizes = (obs_dim, resolved_hidden(policy, obs_dim, act_dim), act_dim)
+    sizes = policy_sizes(policy, obs_dim, act_dim)
     return policy_kind(policy).build(
         policy, sizes, population, dtype or policy.dtype, threads, update_every or policy.update_every
     )
@@ -155,8 +164,7 @@ def build_policy(
 
 def genome_size(policy: PolicyConfig, obs_dim: int, act_dim: int) -> int:
     """The genome size the built policy will have (its kernels class's count), without building it."""
-    sizes = (obs_dim, resolved_hidden(policy, obs_dim, act_dim), act_dim)
-    return policy_kind(policy).count_parameters(policy, sizes)
+    return policy_kind(policy).count_parameters(policy, policy_sizes(policy, obs_dim, act_dim))
 
 
 def initial_mean(size: int, init_range: float, rng: np.random.Generator) -> np.ndarray:

@@ -310,10 +310,10 @@ class Replay:
 
 def _numpy_network(config, obs_dim: int, act_dim: int, dt: float, population: int):
     """The engine's HAN (same sizes and condition) as the numpy twin, float32."""
-    from engine.policies import resolved_hidden
+    from engine.policies import policy_sizes
     from kernels.reference import ReferenceHebbianMLP
 
-    sizes = (obs_dim, resolved_hidden(config.policy, obs_dim, act_dim), act_dim)
+    sizes = policy_sizes(config.policy, obs_dim, act_dim)
     return ReferenceHebbianMLP(sizes, population, dtype="float32", **network_settings(config, dt))
 
 

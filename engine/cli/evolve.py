@@ -91,6 +91,21 @@ def _ray_shards(config, backend, config_file, assignments):
     return cfg.validate(cfg.merge(config, {"backend": {"shards": shards}}))
 
 
+def _network(config) -> str:
+    """'hebbian 17-16-6, 1840 parameters': the policy the run evolves (a one-simulation pool gives the
+    task's observation and action sizes)."""
+    import envs
+    from engine.policies import genome_size, policy_sizes
+
+    pool = envs.make_pool(config.task.id, 1, threads=1, **config.task.kwargs)
+    try:
+        sizes = policy_sizes(config.policy, pool.obs_dim, pool.act_dim)
+        count = genome_size(config.policy, pool.obs_dim, pool.act_dim)
+    finally:
+        pool.close()
+    return f"{config.policy.kind} {'-'.join(map(str, sizes))}, {count} parameters"
+
+
 def register(cli: click.Group) -> None:
     @cli.command()
     @click.option("--task", help="Task id, e.g. Swimmer-v5, HalfCheetah-v5, han/Go1Walk-v0.")
@@ -206,7 +221,7 @@ def register(cli: click.Group) -> None:
         out = Path(out or f"runs/{config.task.id.split('/')[-1]}-{config.condition or 'custom'}-s{config.seed}")
         if not quiet:
             click.echo(
-                f"run folder {out}: {config.task.id}, condition {config.condition or 'custom'}, "
+                f"run folder {out}: {config.task.id}, condition {config.condition or 'custom'}, {_network(config)}, "
                 f"{config.strategy.name} population {config.strategy.population} x {config.repeats} repeats, "
                 f"{config.task.steps} steps, {config.generations} generations"
             )

@@ -1,5 +1,6 @@
 """Run configs: the presets are the paper's conditions, bad keys and values are one line, policy kinds."""
 
+import numpy as np
 import pytest
 
 from engine import config as cfg
@@ -107,3 +108,45 @@ def test_task_presets_train_as_the_authors_did():
     )
     velocity = cfg.resolve(task="han/VelocityCheetah-v0", condition="E")
     assert velocity.generations == 1000 and velocity.policy.init_weight_range == 1.0
+
+
+def test_hidden_widths_as_lists_match_the_appendix_network_sizes():
+    # the appendix's HalfCheetah sizes (constant-eta ABCD rule: 4 evolved numbers per weight)
+    from engine.policies import genome_size, policy_sizes
+
+    sizes = {2: 184, 4: 368, 8: 736, 16: 1472, 32: 2944, (32, 32): 7040, (64, 32): 13312}
+    sizes.update({(32, 32, 32, 32): 15232, (128, 32): 25856})
+    for hidden, count in sizes.items():
+        widths = list(hidden) if isinstance(hidden, tuple) else hidden
+        policy = cfg.resolve(task="HalfCheetah-v5", condition="E", assignments=(f"policy.hidden={widths}",)).policy
+        policy.rule = "abcd"
+        assert genome_size(policy, 17, 6) == count, hidden
+        assert policy_sizes(policy, 17, 6)[1:-1] == (tuple(hidden) if isinstance(hidden, tuple) else (hidden,))
+    static = cfg.resolve(task="HalfCheetah-v5", condition="static", assignments=("policy.hidden=[64, 32]",)).policy
+    assert genome_size(static, 17, 6) == 17 * 64 + 64 * 32 + 32 * 6
+    for bad in ("policy.hidden=[16, 0]", "policy.hidden=[]", "policy.hidden=[1.5]"):
+        with pytest.raises(cfg.ConfigError, match="policy.hidden"):
+            cfg.resolve(assignments=(bad,))
+    with pytest.raises(cfg.ConfigError, match="gru"):
+        cfg.resolve(condition="gru", assignments=("policy.hidden=[8, 8]",))
+
+
+def test_a_two_hidden_layer_han_evaluates():
+    from engine.evaluate import Evaluator
+    from engine.normalization import RunningNorm
+
+    config = cfg.resolve(
+        task="Swimmer-v5",
+        condition="E",
+        options={"repeats": 1, "threads": 1, "task": {"steps": 10}, "strategy": {"population": 4}},
+        assignments=("policy.hidden=[4, 3]",),
+    )
+    evaluator = Evaluator(config, 4)
+    try:
+        assert evaluator.genome_size == 5 * (8 * 4 + 4 * 3 + 3 * 2)
+        assert [lane.policy.sizes for lane in evaluator.lanes] == [(8, 4, 3, 2)]
+        genomes = np.random.default_rng(0).uniform(-1, 1, (4, evaluator.genome_size))
+        result = evaluator.evaluate(genomes, 0, RunningNorm(8))
+        assert np.isfinite(result.fitness).all() and result.env_steps == 40
+    finally:
+        evaluator.close()
