@@ -10,7 +10,7 @@ import sys
 
 import click
 
-COMMAND_MODULES = ("engine.cli.evolve", "engine.cli.bench", "engine.cli.analysis")
+COMMAND_MODULES = ("engine.cli.evolve", "engine.cli.suite", "engine.cli.bench", "engine.cli.analysis")
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
