@@ -14,8 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import tomllib
-
+from engine._toml import tomllib
 from engine.rollout import TRAINING_EPISODE_MODES
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"

@@ -17,6 +17,7 @@ from engine.checkpoint import flatten_state, load_checkpoint, save_checkpoint, u
 from engine.files import write_json
 from engine.normalization import RunningNorm
 from engine.policies import initial_mean
+from engine.provenance import provenance
 
 TIMING_FIELDS = ("wall_s", "env_steps_per_s", "eta_s")
 
@@ -57,7 +58,7 @@ def prepare_run_dir(out: Path, config: cfg.EvolveConfig, resume: bool) -> cfg.Ev
     if config_path.exists():
         raise RunFolderError(f"--out {out} already holds a run; pass --resume to continue it or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    write_json(config_path, cfg.to_dict(config))
+    write_json(config_path, runs.config_json(config, provenance(config.threads)))
     return config
 
 
@@ -75,7 +76,7 @@ def evolve(
     out = Path(out)
     config = prepare_run_dir(out, config, resume)
     if resume and config.generations != runs.read_config(out).generations:
-        write_json(out / "config.json", cfg.to_dict(config))
+        write_json(out / "config.json", runs.config_json(config, runs.stored_provenance(out)))
     evaluator = backend if backend is not None else LocalBackend()
     try:
         evaluator.start(config)
@@ -177,6 +178,7 @@ def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
         "condition": config.condition,
         "genome_size": evaluator.genome_size,
     }
+    summary["provenance"] = provenance(config.threads)
     write_json(out / "summary.json", summary)
     return summary
 

@@ -35,6 +35,17 @@ __all__ = [
 FLOAT_TAG = "__float__"
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: Mode of the files written: what open() would give (0o666 less the umask; mkstemp's is 0o600), so
+#: that a run folder shared with a group reads as any other file of the user's.
+FILE_MODE = 0o666 & ~_umask()
+
+
 def _fsync_directory(directory: Path) -> None:
     """Make a rename durable: the directory entry must reach the disk, not only the file data."""
     try:
@@ -60,6 +71,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, FILE_MODE)
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
             handle.flush()

@@ -29,7 +29,21 @@ def read_config(run_dir: Path) -> cfg.EvolveConfig:
     path = Path(run_dir) / "config.json"
     if not path.exists():
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json)")
-    return cfg.from_dict(read_json(path))
+    data = read_json(path)
+    data.pop("provenance", None)  # what made the run, not a setting
+    return cfg.from_dict(data)
+
+
+def config_json(config: cfg.EvolveConfig, provenance: dict | None = None) -> dict:
+    """What config.json holds: the resolved config and, under "provenance", what made the run."""
+    data = cfg.to_dict(config)
+    if provenance is not None:
+        data["provenance"] = provenance
+    return data
+
+
+def stored_provenance(run_dir: Path) -> dict | None:
+    return read_json(Path(run_dir) / "config.json").get("provenance")
 
 
 def read_log(run_dir: Path) -> list[dict]:

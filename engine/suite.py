@@ -35,9 +35,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import tomllib
-
 from engine import config as cfg
+from engine._toml import tomllib
 from engine.files import read_json, write_json
 
 __all__ = ["Cell", "Scale", "SuiteError", "Suite", "load_spec", "plan", "run_suite"]

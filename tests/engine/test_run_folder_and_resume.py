@@ -129,3 +129,26 @@ def test_resume_may_lengthen_or_shorten_a_run(tmp_path):
     assert shorter["finished"] and len(runs.read_log(tmp_path / "run")) == 4  # nothing is undone
     evolve(dataclasses.replace(config, generations=4), tmp_path / "whole")
     assert comparable_log(runs.read_log(tmp_path / "run")) == comparable_log(runs.read_log(tmp_path / "whole"))
+
+
+def test_run_folders_record_what_made_them_and_are_readable_by_the_group(tmp_path):
+    import json
+    import os
+    from importlib import metadata
+
+    from engine.evolve import evolve
+
+    config = small_config(generations=1)
+    evolve(config, tmp_path / "run")
+    stored = json.loads((tmp_path / "run" / "config.json").read_text())["provenance"]
+    assert stored["versions"]["mujoco"] == metadata.version("mujoco")
+    assert stored["versions"]["taichi"] == metadata.version("taichi")
+    assert stored["threads"] == 1 and stored["cpus"] >= 1
+    assert stored["git_commit"] is None or len(stored["git_commit"]) == 40
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["provenance"]["versions"] == stored["versions"]
+    assert runs.read_config(tmp_path / "run") == config  # provenance is a record, not a setting
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in (tmp_path / "run").rglob("*"):
+        if path.is_file():
+            assert path.stat().st_mode & 0o777 == 0o666 & ~umask, path
