@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -21,6 +22,7 @@ __all__ = [
     "switching",
     "grid_heatmaps",
     "fitness_heatmap",
+    "learning_curves",
     "morph_bars",
     "gait_scatter",
 ]
@@ -316,6 +318,26 @@ def fitness_heatmap(windows, hzs, table) -> Figure:
     ax.set_ylabel("window M")
     label_cells(ax, image, table)
     fig.colorbar(image, ax=ax, label="final best fitness")
+    return fig
+
+
+def learning_curves(tasks, curves) -> Figure:
+    """One panel per task: per controller the mean best fitness per generation and its 95 % band;
+    curves[task][controller] = (generations, mean, low, high)."""
+    ncols = min(len(tasks), 2)
+    nrows = math.ceil(len(tasks) / ncols)
+    fig, axes = _figure(6.0 * ncols, 3.8 * nrows, ncols=ncols, nrows=nrows)
+    for index, task in enumerate(tasks):
+        ax = axes[index // ncols, index % ncols]
+        for controller, (generations, mean, low, high) in curves[task].items():
+            (line,) = ax.plot(generations, mean, lw=1.4, label=controller)
+            ax.fill_between(generations, low, high, color=line.get_color(), alpha=0.2, lw=0)
+        ax.set_title(task)
+        ax.set_xlabel("generation")
+        ax.set_ylabel("best fitness")
+        ax.legend(fontsize=7, ncol=2)
+    for index in range(len(tasks), nrows * ncols):
+        axes[index // ncols, index % ncols].set_visible(False)
     return fig
 
 

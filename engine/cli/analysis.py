@@ -209,6 +209,30 @@ def register(cli: click.Group) -> None:
             click.echo(f"{e['run']}: v_x {e['mean_velocity']:.3f} m/s, mean foot air time {air}, {e['attractor']}")
         click.echo("written: summary.json, gait.png, index.html")
 
+    @cli.command("table")
+    @click.argument("dirs", nargs=-1, required=True, type=click.Path(file_okay=False))
+    @click.option("--out", type=click.Path(file_okay=False), required=True, help="Output folder.")
+    @click.option(
+        "--statistic",
+        type=click.Choice(["final", "best-so-far", "reeval"]),
+        default="final",
+        show_default=True,
+        help="A run's number: the best individual's fitness at the final generation (the paper's), the best "
+        "fitness so far, or the final best genome's mean return over --rollouts fresh rollouts.",
+    )
+    @int_option("--rollouts", 10, "Fresh rollouts per run for --statistic reeval.")
+    @_THREADS
+    def table_command(dirs, **options):
+        """Tables (mean and Student-t 95 % CI over seeds) and learning curves of suite or run folders."""
+        summary = _run("table", list(dirs), **options)
+        for r in summary["rows"]:
+            paper = "" if r["paper_mean"] is None else f"  (paper {r['paper_mean']} ± {r['paper_ci95_half']})"
+            click.echo(
+                f"{r['task']:16s} {r['controller']:24s} n {r['n']:2d}  {r['mean']:10.1f}  "
+                f"[{r['ci95_low']:.1f}, {r['ci95_high']:.1f}]{paper}"
+            )
+        click.echo(f"written: {options['out']}/table.md, table.tex, table.csv, curves.png, index.html")
+
     @cli.command()
     @_RUN_DIR
     @click.option(

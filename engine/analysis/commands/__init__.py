@@ -11,5 +11,6 @@ from .morph import morph
 from .perturb import perturb
 from .render import NoGLBackend, render
 from .switch import switch
+from .table import table
 
-__all__ = ["NoGLBackend", "analyze", "gait", "grid_report", "morph", "perturb", "render", "switch"]
+__all__ = ["NoGLBackend", "analyze", "gait", "grid_report", "morph", "perturb", "render", "switch", "table"]
