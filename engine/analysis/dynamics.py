@@ -15,6 +15,7 @@ __all__ = [
     "convergence_verdict",
     "convergence_ratio",
     "pca_embedding",
+    "pca_layers",
     "shared_pca",
     "self_distance",
     "snapshot_indices",
@@ -93,6 +94,23 @@ def convergence_ratio(verdicts) -> float:
     if not flags:
         raise ValueError("no verdicts")
     return float(np.mean(flags))
+
+
+def pca_layers(weights, layer_shapes, layers="0") -> np.ndarray:
+    """The columns of flattened weight snapshots (..., num_weights) that a PCA looks at: one layer
+    (its index; the authors' notebooks use layer 0, the input layer) or "all" (every layer)."""
+    weights = np.asarray(weights)
+    if str(layers) == "all":
+        return weights
+    slices = layer_slices(layer_shapes, weights.shape[-1])
+    try:
+        index = int(layers)
+        columns = slices[index] if index >= 0 else None
+    except (TypeError, ValueError, IndexError):
+        columns = None
+    if columns is None:
+        raise ValueError(f"PCA layers must be a layer index in [0, {len(slices)}) or 'all'; got {layers!r}")
+    return weights[..., columns]
 
 
 def pca_embedding(weights, n_components: int = 2) -> dict:

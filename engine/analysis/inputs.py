@@ -11,6 +11,8 @@ import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from engine import deploy as dep
 
 from .dynamics import convergence_verdict, total_plasticity
@@ -18,7 +20,9 @@ from .dynamics import convergence_verdict, total_plasticity
 __all__ = [
     "AnalysisError",
     "default_rho",
+    "check_pca_layers",
     "genome_choice",
+    "pca_description",
     "is_plastic",
     "load",
     "out_dir",
@@ -146,6 +150,21 @@ def require_plastic(run, command: str) -> None:
     if not is_plastic(run):
         kind = run.config.policy.kind
         raise AnalysisError(f"{command} analyses plastic weights; this run's policy {kind!r} is not plastic")
+
+
+def check_pca_layers(layers, layer_shapes) -> str:
+    """--pca-layers: a layer index or 'all' (one line otherwise)."""
+    from .dynamics import pca_layers
+
+    try:
+        pca_layers(np.zeros((1, sum(o * i for o, i in layer_shapes))), layer_shapes, layers)
+    except ValueError as error:
+        raise AnalysisError(f"--pca-layers: {error}") from None
+    return str(layers)
+
+
+def pca_description(layers) -> str:
+    return "all layers, flattened" if str(layers) == "all" else f"layer {layers}, flattened"
 
 
 def genome_choice(genome) -> Any:

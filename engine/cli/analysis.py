@@ -75,6 +75,12 @@ _GENOME = click.option(
 _RHO = click.option(
     "--rho", type=float, default=None, help="Factor of the fixed-point criterion [default: the task's: 0.9; Go1 0.4]."
 )
+_PCA = click.option(
+    "--pca-layers",
+    default="0",
+    show_default=True,
+    help="Weights the PCA looks at: a layer index (0: the input layer, as the authors' notebooks) or 'all'.",
+)
 _MEMBERS = int_option("--members", 3, "Top members of the last population for the convergence fraction.")
 _TASK_STEPS = "Rollout length (s) [default: the runs' task.steps]."
 
@@ -95,6 +101,7 @@ def register(cli: click.Group) -> None:
     )
     @int_option("--init-seeds", 5, "Random initial weights compared in the sensitivity analysis.", minimum=2)
     @_out("RUN_DIR/analysis")
+    @_PCA
     @_SEED
     @_THREADS
     def analyze(run_dir, **options):
@@ -119,6 +126,7 @@ def register(cli: click.Group) -> None:
     @_length("50", "Deployment length (s).")
     @_out("RUN_DIR/perturb")
     @_GENOME
+    @_PCA
     @_SEED
     @_THREADS
     def perturb(run_dir, **options):
@@ -143,6 +151,7 @@ def register(cli: click.Group) -> None:
         help="Initial weights U(-r, r) [default: RUN_A's policy.init_weight_range; the paper's switching runs use 1].",
     )
     @_out("RUN_A/switch")
+    @_PCA
     @_SEED
     @_THREADS
     def switch(run_dirs, **options):

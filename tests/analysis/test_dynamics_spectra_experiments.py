@@ -226,3 +226,15 @@ def test_write_json_is_atomic_and_strict(tmp_path):
         write_json(path, {"x": object()})
     assert json.loads(path.read_text())["a"] == 1.5  # the old file survives a failed write
     assert [p.name for p in path.parent.iterdir()] == ["summary.json"]
+
+
+def test_pca_looks_at_layer_0_by_default_and_at_all_layers_on_request():
+    from engine.analysis.dynamics import pca_layers
+
+    W = toy_weights()
+    assert pca_layers(W, SHAPES).shape[-1] == 12 and np.array_equal(pca_layers(W, SHAPES), W[:, :12])
+    assert np.array_equal(pca_layers(W, SHAPES, "1"), W[:, 12:]) and pca_layers(W, SHAPES, "all") is not None
+    assert pca_layers(W, SHAPES, "all").shape == W.shape
+    for bad in ("2", "-1", "x"):
+        with pytest.raises(ValueError, match="layer index"):
+            pca_layers(W, SHAPES, bad)

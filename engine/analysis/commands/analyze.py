@@ -16,13 +16,16 @@ from ..dynamics import (
     shared_pca,
     total_plasticity,
 )
+from ..dynamics import pca_layers as weight_columns
 from ..experiments import freeze_effect
 from ..inputs import (
     AnalysisError,
+    check_pca_layers,
     default_rho,
     genome_choice,
     load,
     out_dir,
+    pca_description,
     policy_summary,
     require_plastic,
     rollout_verdicts,
@@ -45,6 +48,7 @@ def analyze(
     seed: int = 0,
     out=None,
     *,
+    pca_layers: str = "0",
     shown_weights: int = 10,
     spectral_weights: int = 30,
     init_seeds: int = 5,
@@ -92,6 +96,12 @@ def analyze(
     sens_rows = np.arange(2, 2 + init_seeds)
     conv_rows = np.arange(2 + init_seeds, len(genomes))
     W = traj.rollout_weights(0)
+
+    check_pca_layers(pca_layers, traj.layer_shapes)
+
+    def pca_layers_of(weights):
+        return weight_columns(weights, traj.layer_shapes, pca_layers)
+
     L = len(W) - 1
     wt = traj.weight_times[: L + 1]
     st = traj.step_times[:L]
@@ -117,13 +127,13 @@ def analyze(
         "plasticity.png",
         "Total plasticity dW_t, summed over layers.",
     )
-    pca = shared_pca([W])
+    pca = shared_pca([pca_layers_of(W)])
     report.figure(
         figs.pca_trajectory(
             pca["embedding"],
             wt,
             explained=pca["explained_variance_ratio"],
-            title="PCA of the weights (StandardScaler, 2 components)",
+            title=f"PCA of the weights ({pca_description(pca_layers)}; StandardScaler, 2 components)",
         ),
         "pca.png",
         "Weights over time projected on their first two principal components.",
@@ -194,7 +204,7 @@ def analyze(
 
     # sensitivity to W0: one env seed, init_seeds weight seeds, one PCA basis
     sens_w = [traj.rollout_weights(i) for i in sens_rows]
-    spca = shared_pca(sens_w)
+    spca = shared_pca([pca_layers_of(w) for w in sens_w])
     three = pick_weights(W.shape[1], 3, seed + 2, W)
     report.figure(
         figs.sensitivity(
@@ -281,7 +291,7 @@ def analyze(
             "final_second_mean": float(dW[-max(1, int(round(1 / dt))) :].mean()),
         },
         "verdict": verdict,
-        "pca": {"explained_variance_ratio": pca["explained_variance_ratio"], "weights": "all layers, flattened"},
+        "pca": {"explained_variance_ratio": pca["explained_variance_ratio"], "weights": pca_description(pca_layers)},
         "fourier": fourier,
         "freeze": freeze,
         "self_distance": self_dist,

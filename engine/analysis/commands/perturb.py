@@ -15,9 +15,11 @@ from ..dynamics import (
     shared_pca,
     total_plasticity,
 )
+from ..dynamics import pca_layers as weight_columns
 from ..experiments import collision_analysis, moving_average
 from ..inputs import (
     AnalysisError,
+    check_pca_layers,
     genome_choice,
     load,
     out_dir,
@@ -43,6 +45,7 @@ def perturb(
     seed: int = 0,
     out=None,
     *,
+    pca_layers: str = "0",
     max_snapshots: int = 250,
     threads: int | None = None,
 ) -> dict:
@@ -87,6 +90,12 @@ def perturb(
         run, genome_vec, seeds=[seed], task_id=task_id, task_kwargs=kwargs, steps=steps, push=push, threads=threads
     )
     W = traj.rollout_weights(0)
+
+    check_pca_layers(pca_layers, traj.layer_shapes)
+
+    def pca_layers_of(weights):
+        return weight_columns(weights, traj.layer_shapes, pca_layers)
+
     L = len(W) - 1
     rewards = traj.rewards[0, :L]
     dW = total_plasticity(W, traj.layer_shapes)
@@ -128,7 +137,7 @@ def perturb(
         "self_distance.png",
         "Self-distance of weight snapshots; the collision in cyan.",
     )
-    pca = shared_pca([W])
+    pca = shared_pca([pca_layers_of(W)])
     report.figure(
         figs.pca_trajectory(
             pca["embedding"],

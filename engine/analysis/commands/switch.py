@@ -15,9 +15,11 @@ from ..dynamics import (
     shared_pca,
     total_plasticity,
 )
+from ..dynamics import pca_layers as weight_columns
 from ..experiments import phase_summary
 from ..inputs import (
     AnalysisError,
+    check_pca_layers,
     load,
     out_dir,
     parse_times,
@@ -37,6 +39,7 @@ def switch(
     init_range: float | None = None,
     out=None,
     *,
+    pca_layers: str = "0",
     threads: int | None = None,
 ) -> dict:
     """`python run.py switch RUN_A RUN_B RUN_C --at 16.6s,33.3s`: swap coefficients mid-deployment."""
@@ -81,6 +84,12 @@ def switch(
         threads=threads,
     )
     W = traj.rollout_weights(0)
+
+    check_pca_layers(pca_layers, traj.layer_shapes)
+
+    def pca_layers_of(weights):
+        return weight_columns(weights, traj.layer_shapes, pca_layers)
+
     L = len(W) - 1
     vel = traj.info.get("x_velocity", np.full((1, L), np.nan))[0, :L]
     # each run's target velocity (its task's default where its config leaves it out), if its task has one
@@ -94,7 +103,7 @@ def switch(
     edges = [0] + switch_steps + [L]
     phase_ends = [W[b] for b in edges[1:]]
     phase_of_snapshot = np.searchsorted(np.asarray(switch_steps), np.arange(L + 1), side="right")
-    pca = shared_pca([W])
+    pca = shared_pca([pca_layers_of(W)])
     labels = [f"{Path(run_name(r)).name}" + (f" ({t:g} m/s)" if t is not None else "") for r, t in zip(loaded, targets)]
     report = Report(folder)
     report.figure(
