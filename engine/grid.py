@@ -1,8 +1,8 @@
 """The paper's grid: moving-average window M x Hebbian frequency f_hebb x seeds, one run per cell.
 
 GRID/M{window}_hz{hebb_hz}_seed{seed}/   a run folder each (resumable cell by cell)
-GRID/grid.json                           the cells: window, hebb_hz, seed, run_dir, final fitness
-GRID/grid.csv, GRID/grid.md              final best fitness, mean over seeds per (M, f_hebb)
+GRID/grid.json                           the cells: window, hebb_hz, seed, run_dir, best and final fitness
+GRID/grid.csv, GRID/grid.md              the final generation's best fitness, mean over seeds per (M, f_hebb)
 GRID/heatmap.png                         that table as a heatmap
 """
 
@@ -65,6 +65,7 @@ def run_grid(base: cfg.EvolveConfig, out: Path, windows, hebb_hz, seeds, progres
                         "seed": seed,
                         "run_dir": run_dir.name,
                         "best_fitness": summary["best_fitness"],
+                        "final_fitness": runs.read_log(run_dir)[-1]["best_fitness"],
                     }
                 )
                 write_json(out / "grid.json", {"cells": cells})
@@ -77,9 +78,9 @@ def fitness_table(cells, windows, hebb_hz) -> np.ndarray:
     for i, window in enumerate(windows):
         for j, hz in enumerate(hebb_hz):
             values = [
-                c["best_fitness"]
+                c["final_fitness"]
                 for c in cells
-                if c["window"] == window and c["hebb_hz"] == hz and c["best_fitness"] is not None
+                if c["window"] == window and c["hebb_hz"] == hz and c["final_fitness"] is not None
             ]
             if values:
                 table[i, j] = float(np.mean(values))
@@ -97,7 +98,12 @@ def write_tables(out: Path, cells, windows, hebb_hz) -> None:
     lines = ["| M \\ f_hebb | " + " | ".join(f"{hz:g} Hz" for hz in hebb_hz) + " |", "|---|" + "---|" * len(hebb_hz)]
     for window, row in zip(windows, table):
         lines.append(f"| {window} | " + " | ".join("-" if np.isnan(v) else f"{v:.1f}" for v in row) + " |")
-    atomic_write_text(out / "grid.md", "Final best fitness (mean over seeds)\n\n" + "\n".join(lines) + "\n")
+    atomic_write_text(
+        out / "grid.md",
+        "Best individual's fitness at the final generation (mean over seeds; the paper's grid figure)\n\n"
+        + "\n".join(lines)
+        + "\n",
+    )
 
     from engine.analysis import figures
     from engine.analysis.report import save_figure

@@ -171,10 +171,18 @@ def register(cli: click.Group) -> None:
     @_length(None, _TASK_STEPS)
     @_RHO
     @_out("GRID_DIR/report")
+    @click.option(
+        "--fitness",
+        type=click.Choice(["final", "best-so-far"]),
+        default="final",
+        show_default=True,
+        help="The heatmap's fitness: the best individual's at the final generation (the paper's) or the best so far.",
+    )
     @_SEED
     @_THREADS
     def grid_report(grid_dir, **options):
-        """Convergence ratio over the M x f_hebb grid (top members x seeds x rollouts) beside the fitness."""
+        """Convergence ratio over the M x f_hebb grid (top members x seeds x rollouts) beside the fitness;
+        GRID_DIR is an `evolve --grid` folder or a suite with the axes policy.window and policy.hebb_hz."""
         summary = _run("grid_report", grid_dir, **options)
         for row in summary["table"]:
             click.echo(

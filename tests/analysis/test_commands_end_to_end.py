@@ -235,3 +235,24 @@ def test_render(runs, tmp_path):
     line = one_line_error("render", runs["cheetah"], "--out", tmp_path / "x.gif", "--seconds", "0.2", env=env)
     assert "no OpenGL backend" in line
     assert ".gif" in one_line_error("render", runs["cheetah"], "--out", tmp_path / "x.png")
+
+
+def test_grid_report_reads_a_suite_over_window_and_hebb_hz(tmp_path):
+    from engine import suite as st
+
+    spec = tmp_path / "grid.toml"
+    spec.write_text(
+        'tasks = ["HalfCheetah-v5"]\ncontrollers = ["E"]\nseeds = 1\nset = ["threads=1"]\n'
+        "[budget]\ngenerations = 2\npopulation = 6\nrepeats = 1\nsteps = 40\n"
+        '[axes]\n"policy.window" = [1, 10]\n"policy.hebb_hz" = [5]\n'
+    )
+    parsed = st.load_spec(spec)
+    cells = st.plan(parsed, tmp_path / "suite")
+    st.write_index(tmp_path / "suite", parsed, cells, st.Scale(), spec)
+    st.run_suite(cells)
+    ok("grid-report", tmp_path / "suite", "--members", "1", "--rollouts", "2", "--seconds", "1", "--threads", "1")
+    s = check_outputs(tmp_path / "suite" / "report", "summary.json")
+    assert s["windows"] == [1, 10] and s["hebb_hz"] == [5.0] and s["fitness_statistic"] == "final"
+    assert [row["paper_fraction_fixed_point"] for row in s["table"]] == [0.644, 0.944]
+    finals = [json.loads((c.path / "log.jsonl").read_text().splitlines()[-1])["best_fitness"] for c in cells]
+    assert s["fitness"] == [[pytest.approx(finals[0])], [pytest.approx(finals[1])]]

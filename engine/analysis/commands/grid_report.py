@@ -25,11 +25,38 @@ from ..inputs import (
 )
 from ..report import Report
 
+FITNESS = ("final", "best-so-far")
+
+
+def _suite_cells(grid_dir: Path) -> list[dict]:
+    """The cells of a suite whose axes are policy.window and policy.hebb_hz."""
+    cells = []
+    for cell in read_json(grid_dir / "suite.json")["cells"]:
+        axes = cell["axes"]
+        if "policy.window" not in axes or "policy.hebb_hz" not in axes:
+            raise AnalysisError(f"{str(grid_dir)!r} is a suite without the axes policy.window and policy.hebb_hz")
+        run_dir = grid_dir / cell["path"]
+        if (run_dir / "config.json").exists():
+            cells.append(
+                {
+                    "window": int(axes["policy.window"]),
+                    "hebb_hz": float(axes["policy.hebb_hz"]),
+                    "seed": cell["seed"],
+                    "run_dir": run_dir,
+                }
+            )
+    if not cells:
+        raise AnalysisError(f"no cell of the suite {str(grid_dir)!r} has started")
+    return cells
+
 
 def _grid_cells(grid_dir: Path) -> list[dict]:
+    """A `run.py evolve --grid` folder's cells (grid.json), or a suite's over window x hebb_hz."""
+    if (grid_dir / "suite.json").exists():
+        return _suite_cells(grid_dir)
     path = grid_dir / "grid.json"
     if not path.exists():
-        raise AnalysisError(f"{str(grid_dir)!r} is not a grid folder (no grid.json)")
+        raise AnalysisError(f"{str(grid_dir)!r} is neither a grid folder (grid.json) nor a suite (suite.json)")
     try:
         data = read_json(path)
     except json.JSONDecodeError as error:
@@ -56,6 +83,16 @@ def _grid_cells(grid_dir: Path) -> list[dict]:
     return out
 
 
+def _paper_convergence() -> dict:
+    """window -> hebb_hz -> the paper's fraction of fixed points (its Table 3)."""
+    from engine._toml import tomllib
+    from engine.config import CONFIG_DIR
+
+    with open(CONFIG_DIR / "paper" / "convergence.toml", "rb") as handle:
+        data = tomllib.load(handle)
+    return {int(w): dict(zip(map(float, data["hebb_hz"]), row)) for w, row in data["window"].items()}
+
+
 def grid_report(
     grid_dir,
     members: int = 3,
@@ -65,9 +102,14 @@ def grid_report(
     seed: int = 0,
     out=None,
     *,
+    fitness: str = "final",
     threads: int | None = None,
 ) -> dict:
-    """`python run.py grid-report GRID_DIR`: convergence ratio over the M x f_hebb grid beside the fitness."""
+    """`python run.py grid-report GRID_DIR`: convergence ratio over the M x f_hebb grid beside the fitness
+    (`fitness`: the best individual's at the final generation, the paper's figure, or the best so far);
+    the paper's convergence table stands beside ours (configs/paper/convergence.toml)."""
+    if fitness not in FITNESS:
+        raise AnalysisError(f"--fitness must be one of {', '.join(FITNESS)}; got {fitness!r}")
     grid_dir = Path(grid_dir)
     cells = _grid_cells(grid_dir)
     folder = Path(out) if out is not None else grid_dir / "report"
@@ -93,8 +135,8 @@ def grid_report(
             **kw,
         )
         verdicts = rollout_verdicts(traj, cell_rho, run_tau(run))
-        fitness = np.asarray(run.fitness, float)
-        finite = fitness[np.isfinite(fitness)]
+        last = np.asarray(run.fitness, float)
+        finite = last[np.isfinite(last)]
         best = getattr(run, "best_fitness", None)
         entry.update(
             {
@@ -109,6 +151,7 @@ def grid_report(
             }
         )
         results.append(entry)
+    paper = _paper_convergence()
     windows = sorted({c["window"] for c in cells})
     hzs = sorted({c["hebb_hz"] for c in cells})
     ratio = np.full((len(windows), len(hzs)), np.nan)
@@ -121,7 +164,8 @@ def grid_report(
                 continue
             n = sum(r["evaluations"] for r in sel)
             ratio[i, j] = sum(r["fixed_points"] for r in sel) / n
-            fits = [r["best_fitness"] for r in sel if r["best_fitness"] is not None]
+            key = "last_generation_best" if fitness == "final" else "best_fitness"
+            fits = [r[key] for r in sel if r[key] is not None]
             fit[i, j] = float(np.mean(fits)) if fits else np.nan
             table.append(
                 {
@@ -132,13 +176,16 @@ def grid_report(
                     "fraction_fixed_point": float(ratio[i, j]),
                     "fitness_mean": fit[i, j],
                     "fitness_std": float(np.std(fits)) if fits else None,
+                    "paper_fraction_fixed_point": paper.get(w, {}).get(h),
                 }
             )
     report = Report(folder)
     report.figure(
         figs.grid_heatmaps(windows, hzs, ratio, fit),
         "grid.png",
-        "Left: fraction of rollouts meeting the fixed-point criterion. Right: the runs' best fitness, mean over seeds.",
+        "Left: fraction of rollouts meeting the fixed-point criterion. Right: the runs' "
+        + ("best individual's fitness at the final generation" if fitness == "final" else "best fitness so far")
+        + ", mean over seeds.",
     )
     summary = {
         "command": "grid-report",
@@ -149,17 +196,34 @@ def grid_report(
         "windows": windows,
         "hebb_hz": hzs,
         "fraction_fixed_point": ratio,
+        "fitness_statistic": fitness,
         "fitness": fit,
         "table": table,
         "cells": results,
     }
     rows = [
-        (t["window"], t["hebb_hz"], t["seeds"], t["evaluations"], t["fraction_fixed_point"], t["fitness_mean"])
+        (
+            t["window"],
+            t["hebb_hz"],
+            t["seeds"],
+            t["evaluations"],
+            t["fraction_fixed_point"],
+            t["paper_fraction_fixed_point"],
+            t["fitness_mean"],
+        )
         for t in table
     ]
     report.table(
         "Convergence ratio and fitness",
-        ("M", "f_hebb (Hz)", "seeds", "evaluations", "fraction fixed point", "fitness (mean of seeds)"),
+        (
+            "M",
+            "f_hebb (Hz)",
+            "seeds",
+            "evaluations",
+            "fraction fixed point",
+            "paper (HalfCheetah E, rho 0.9)",
+            f"fitness ({fitness}, mean of seeds)",
+        ),
         rows,
     )
     report.write(summary, f"grid-report: {grid_dir}")
