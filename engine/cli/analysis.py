@@ -192,23 +192,26 @@ def register(cli: click.Group) -> None:
         click.echo(f"written: {options['out'] or grid_dir + '/report'}/summary.json, index.html")
 
     @cli.command()
-    @_RUN_DIR
-    @int_option("--seeds", 30, "Rollouts per variant.")
+    @_RUN_DIRS
+    @int_option("--seeds", 30, "Rollouts per variant (and run).")
     @_length(None, _TASK_STEPS)
-    @_out("RUN_DIR/morph")
+    @_out("RUN_DIR/morph for one run, SUITE/morph for a suite, else morph/ beside the first run")
     @_GENOME
     @_SEED
     @_THREADS
-    def morph(run_dir, **options):
-        """An Ant rule on AntMutilated none/FR/FL/RL/RR: mean return and 95 % CI, seen vs unseen."""
-        summary = _run("morph", run_dir, **options)
-        for v in summary["variants"]:
-            low, high = (f"{x:.2f}" if x == x else "n/a" for x in (v["ci_low"], v["ci_high"]))
-            click.echo(
-                f"{v['leg']:5s} {'seen' if v['seen'] else 'unseen':6s} return {v['mean']:9.2f} "
-                f"95 % CI [{low}, {high}] (n = {v['n']})"
-            )
-        click.echo(f"written: {options['out'] or run_dir + '/morph'}/morph.json, index.html")
+    def morph(run_dirs, **options):
+        """An Ant rule on AntMutilated none/FR/FL/RL/RR: mean return and 95 % CI, seen vs unseen; several runs
+        or a suite: per controller the mean over its runs, 95 % CI over runs."""
+        summary = _run("morph", list(run_dirs), **options)
+        groups = {"": summary} if "variants" in summary else summary["aggregate"]
+        for controller, group in groups.items():
+            for v in group["variants"]:
+                low, high = (f"{x:.2f}" if x == x else "n/a" for x in (v["ci_low"], v["ci_high"]))
+                click.echo(
+                    f"{controller + ' ' if controller else ''}{v['leg']:5s} {'seen' if v['seen'] else 'unseen':6s} "
+                    f"return {v['mean']:9.2f} 95 % CI [{low}, {high}] (n = {v['n']})"
+                )
+        click.echo("written: morph.json, index.html")
 
     @cli.command()
     @_RUN_DIRS
@@ -219,11 +222,20 @@ def register(cli: click.Group) -> None:
     @_SEED
     @_THREADS
     def gait(run_dirs, **options):
-        """Go1 runs: mean foot air time vs forward velocity, each marked fixed point or limit cycle."""
+        """Go1 runs (run folders or suites): mean foot air time vs forward velocity; each run sustained
+        locomotion or not, and a fixed point or a limit cycle, counted per controller."""
         summary = _run("gait", list(run_dirs), **options)
         for e in summary["runs"]:
             air = "n/a" if e["mean_air_time"] is None else f"{e['mean_air_time']:.3f} s"
-            click.echo(f"{e['run']}: v_x {e['mean_velocity']:.3f} m/s, mean foot air time {air}, {e['attractor']}")
+            walks = "walks" if e["sustained_locomotion"] else "no sustained locomotion"
+            click.echo(
+                f"{e['run']}: v_x {e['mean_velocity']:.3f} m/s, mean foot air time {air}, {walks}, {e['attractor']}"
+            )
+        for controller, n in summary["counts"].items():
+            click.echo(
+                f"{controller}: {n['runs']} runs, {n['sustained_locomotion']} sustained locomotion "
+                f"({n['fixed_point']} fixed point, {n['limit_cycle']} limit cycle)"
+            )
         click.echo("written: summary.json, gait.png, index.html")
 
     @cli.command("table")

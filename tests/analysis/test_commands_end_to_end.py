@@ -220,6 +220,12 @@ def test_gait(runs, tmp_path):
     (entry,) = s["runs"]
     assert entry["attractor"] in ("fixed point", "limit cycle") and entry["mean_air_time"] is not None
     assert s["rho"] == 0.4
+    # the paper's classification: sustained locomotion (the majority of rollouts at >= half the target)
+    walking = entry["walking_rollouts"] > 1
+    assert entry["sustained_locomotion"] == walking and entry["target_velocity"] == 1.5
+    (counts,) = s["counts"].values()
+    assert counts["runs"] == 1 and counts["sustained_locomotion"] == int(walking)
+    assert counts["fixed_point"] + counts["limit_cycle"] == counts["sustained_locomotion"]
     assert "Go1" in one_line_error("gait", runs["cheetah"])
 
 
@@ -256,3 +262,26 @@ def test_grid_report_reads_a_suite_over_window_and_hebb_hz(tmp_path):
     assert [row["paper_fraction_fixed_point"] for row in s["table"]] == [0.644, 0.944]
     finals = [json.loads((c.path / "log.jsonl").read_text().splitlines()[-1])["best_fitness"] for c in cells]
     assert s["fitness"] == [[pytest.approx(finals[0])], [pytest.approx(finals[1])]]
+
+
+def test_morph_aggregates_over_runs(runs, tmp_path):
+    import shutil
+
+    from engine.files import write_json
+
+    copies = []
+    for seed in (5, 6):
+        copy = tmp_path / f"ant-s{seed}"
+        shutil.copytree(runs["ant"], copy, ignore=shutil.ignore_patterns("morph"))
+        data = json.loads((copy / "config.json").read_text())
+        data["seed"] = seed
+        write_json(copy / "config.json", data)
+        copies.append(copy)
+    ok("morph", *copies, "--seeds", "2", "--seconds", "0.25", "--threads", "1", "--out", tmp_path / "m")
+    s = check_outputs(tmp_path / "m", "morph.json")
+    (controller,) = s["aggregate"]
+    group = s["aggregate"][controller]
+    assert group["runs"] == 2 and [v["leg"] for v in group["variants"]] == ["none", "FR", "FL", "RL", "RR"]
+    for k, v in enumerate(group["variants"]):
+        per_run = [r["variants"][k]["mean"] for r in s["runs"]]
+        assert v["n"] == 2 and v["mean"] == pytest.approx(np.mean(per_run))
