@@ -1,4 +1,4 @@
-"""han command line: `python run.py --help`.
+"""han command line: `python run.py --help` (installed: `han --help`, or `python -m run --help`).
 
 Each command lives in a module of `engine.cli` that exposes `register(cli)`.
 """
@@ -14,6 +14,7 @@ COMMAND_MODULES = ("engine.cli.evolve", "engine.cli.suite", "engine.cli.bench", 
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="han", message="han %(version)s")
 def cli() -> None:
     """han: evolve and analyse Hebbian Attractor Networks on MuJoCo locomotion tasks."""
 

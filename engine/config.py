@@ -17,7 +17,10 @@ from typing import Any
 from engine._toml import tomllib
 from engine.rollout import TRAINING_EPISODE_MODES
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+import configs as _presets  # noqa: E402  (the package whose data the presets are)
+
+#: The presets folder (configs/ of a checkout, or the installed `configs` package).
+CONFIG_DIR = Path(_presets.__file__).resolve().parent
 
 
 class ConfigError(ValueError):
@@ -116,7 +119,7 @@ INIT_WEIGHT_MODES = ("per-rollout", "per-slot")
 
 def conditions() -> tuple[str, ...]:
     """The named presets: one file each in configs/conditions/ (A-E, static, static-bias, gru, ...)."""
-    return tuple(sorted(path.stem for path in (CONFIG_DIR / "conditions").glob("*.toml")))
+    return tuple(sorted(path.stem for path in presets("conditions").glob("*.toml")))
 
 
 # -- generic dataclass <-> dict ----------------------------------------------------------------
@@ -215,10 +218,19 @@ def load_file(path: Path | str) -> dict:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {error}") from None
 
 
+def presets(folder: str) -> Path:
+    """A folder of the presets; ConfigError when an install lost them (a wheel without its data)."""
+    path = CONFIG_DIR / folder
+    if not path.is_dir() or not any(path.glob("*.toml")):
+        raise ConfigError(f"the presets {path} are missing from this installation; reinstall han (pip install ...)")
+    return path
+
+
 def task_file(task_id: str) -> Path | None:
-    """configs/tasks/<name>.toml for a task id such as "HalfCheetah-v5" or "han/Go1Walk-v0"."""
+    """configs/tasks/<name>.toml for a task id such as "HalfCheetah-v5" or "han/Go1Walk-v0" (None for
+    a task without presets, such as han/PendulumCheetah-v0)."""
     stem = task_id.split("/")[-1].split("-v")[0].lower()
-    path = CONFIG_DIR / "tasks" / f"{stem}.toml"
+    path = presets("tasks") / f"{stem}.toml"
     return path if path.exists() else None
 
 

@@ -150,3 +150,10 @@ def test_a_two_hidden_layer_han_evaluates():
         assert np.isfinite(result.fitness).all() and result.env_steps == 40
     finally:
         evaluator.close()
+
+
+def test_missing_presets_fail_loudly(tmp_path, monkeypatch):
+    # an installation without its package data (configs/) must not silently run "condition custom"
+    monkeypatch.setattr(cfg, "CONFIG_DIR", tmp_path)
+    with pytest.raises(cfg.ConfigError, match="presets .* are missing"):
+        cfg.resolve(task="HalfCheetah-v5", condition="E")

@@ -1,0 +1,274 @@
+"""Measuring: interleaved rounds of the ways, per population; peak memory; start-up time."""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .report import command_line
+from .settings import CONDITION, MEMORY_PROBE_STEPS, ROOT, RSS_METHOD, Settings
+from .ways import Engine, Older, Physics, Reference, Replay, count_physics, engine_config
+
+
+def peak_rss_mib() -> float:
+    """This process's peak resident set so far, MiB: ru_maxrss (KiB on Linux, bytes on macOS)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024 * 1024) if sys.platform == "darwin" else peak / 1024
+
+
+def peak_rss_since_exec_mib() -> float:
+    """Peak resident set of this process image, MiB: VmHWM of /proc/self/status on Linux, which
+    starts afresh at exec; ru_maxrss there also keeps the peak of the forked copy of the parent
+    that the process was before exec (the benchmark's own, up to GBs of gymnasium envs)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return peak_rss_mib()
+
+
+def _cpu_seconds() -> float:
+    return time.process_time()  # user + system time of the process, all its threads
+
+
+def interleaved(
+    candidates: dict[str, object], repeats: int, progress: Callable[[str], None] | None = None
+) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """env-steps/s of each candidate and the process CPU time (all threads) per env-step in us, each
+    over `repeats` rounds, the order reversed every other round. The CPU time counts the work, not
+    the scheduling: on a machine that other jobs load it moves much less than the rates do."""
+    names = list(candidates)
+    rates: dict[str, list[float]] = {name: [] for name in names}
+    cpu: dict[str, list[float]] = {name: [] for name in names}
+    for r in range(repeats):
+        for name in names if r % 2 == 0 else names[::-1]:
+            cpu_start = _cpu_seconds()
+            steps, seconds = candidates[name].run()
+            cpu[name].append((_cpu_seconds() - cpu_start) / max(steps, 1) * 1e6)
+            rates[name].append(steps / max(seconds, 1e-12))
+        if progress:
+            progress(f"  round {r + 1}/{repeats}: " + ", ".join(f"{n} {rates[n][-1]:,.0f}" for n in names))
+    return rates, cpu
+
+
+def priming_norm(task: str, steps: int, seed: int):
+    """An observation normalizer primed by one short evaluation (as after the first generation)."""
+    from engine.evaluate import Evaluator
+    from engine.normalization import RunningNorm
+
+    config = engine_config(task, 32, 1, steps, seed)
+    evaluator = Evaluator(config, 32, threads=1)
+    try:
+        norm = RunningNorm(evaluator.obs_dim)
+        genomes = np.random.default_rng([seed, 0xF]).uniform(-1, 1, (32, evaluator.genome_size))
+        norm.merge(*evaluator.evaluate(genomes, 0, norm).obs_delta)
+        return norm, evaluator.lanes[0].pool.dt
+    finally:
+        evaluator.close()
+
+
+def measure_population(
+    settings: Settings, population: int, obs_norm, dt: float, progress: Callable[[str], None] | None = None
+) -> list[dict]:
+    """One row per thread count: medians of (a)-(d) and their paired ratios."""
+    from engine import config as cfg
+
+    kwargs = cfg.resolve(task=settings.task).task.kwargs
+    run_slow = settings.force_slow or population <= settings.slow_max_population
+    candidates: dict[str, object] = {}
+    try:
+        for threads in settings.threads:
+            candidates[f"physics/{threads}"] = Physics(
+                settings.task, population, threads, settings.steps, settings.seed, kwargs
+            )
+            candidates[f"engine/{threads}"] = Engine(
+                settings.task, population, threads, settings.steps, settings.seed, obs_norm
+            )
+        # the trajectories are the same at every thread count: record them once
+        seeds, steps, cpu_split = candidates[f"engine/{settings.threads[-1]}"].record()
+        for threads in settings.threads:
+            candidates[f"replay/{threads}"] = Replay(settings.task, population, threads, seeds, steps, kwargs)
+        last = settings.threads[-1]
+        counts = {
+            "random": count_physics(candidates[f"physics/{last}"]),
+            "engine": count_physics(candidates[f"replay/{last}"]),
+        }
+        if run_slow:
+            candidates["reference"] = Reference(
+                settings.task, population, settings.slow_steps, settings.seed, obs_norm, dt
+            )
+            candidates["older"] = Older(settings.task, population, settings.slow_steps, settings.seed, obs_norm, dt)
+        # each engine between its two physics floors, so that a pair's runs are close in time
+        order = [f"{kind}/{t}" for t in settings.threads for kind in ("physics", "engine", "replay")]
+        candidates = {name: candidates[name] for name in order + [n for n in candidates if n not in order]}
+        rates, cpu = interleaved(candidates, settings.repeats, progress)
+    finally:
+        for candidate in candidates.values():
+            candidate.close()
+    med = {name: statistics.median(values) for name, values in rates.items()}
+    cpu_med = {name: statistics.median(values) for name, values in cpu.items()}
+
+    def paired(x: str, y: str) -> float | None:
+        """Median over rounds of the ratio within each round: the machine's speed drifts between
+        rounds far more than between two neighbouring runs, and the pairs cancel that drift."""
+        if x not in rates or y not in rates:
+            return None
+        return statistics.median(bx / by for bx, by in zip(rates[x], rates[y]))
+
+    rows = []
+    for threads in settings.threads:
+        a, a_same, b = med[f"physics/{threads}"], med[f"replay/{threads}"], med[f"engine/{threads}"]
+        c, d = med.get("reference"), med.get("older")
+        engine = f"engine/{threads}"
+        rows.append(
+            dict(
+                P=population,
+                threads=threads,
+                physics=a,
+                physics_same_actions=a_same,
+                engine=b,
+                reference=c,
+                older=d,
+                b_over_a=paired(engine, f"physics/{threads}"),
+                b_over_a_same=paired(engine, f"replay/{threads}"),
+                b_over_c=paired(engine, "reference"),
+                b_over_d=paired(engine, "older"),
+                engine_us_per_individual_step=1e6 / b,
+                cpu_us_per_env_step={
+                    "physics": cpu_med[f"physics/{threads}"],
+                    "physics_same_actions": cpu_med[f"replay/{threads}"],
+                    "engine": cpu_med[f"engine/{threads}"],
+                    "reference": cpu_med.get("reference"),
+                    "older": cpu_med.get("older"),
+                },
+                engine_cpu_split=cpu_split,
+                engine_cpu_split_threads=settings.threads[-1],
+                physics_counters=counts,
+                ranges={
+                    name: _range(values)
+                    for name, values in rates.items()
+                    if name in (f"physics/{threads}", f"replay/{threads}", f"engine/{threads}", "reference", "older")
+                },
+            )
+        )
+    return rows
+
+
+def _range(values: list[float]) -> list[float]:
+    return [min(values), max(values)]
+
+
+_PROBE = """
+import json, resource, sys, numpy as np
+from benchmarks.throughput.measure import peak_rss_since_exec_mib
+from benchmarks.throughput.ways import engine_config
+from engine.evaluate import Evaluator
+from engine.normalization import RunningNorm
+task, population, threads, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+config = engine_config(task, population, threads, steps)
+evaluator = Evaluator(config, population, threads=threads)
+genomes = np.random.default_rng(0).uniform(-1, 1, (population, evaluator.genome_size))
+result = evaluator.evaluate(genomes, 0, RunningNorm(evaluator.obs_dim))
+print(json.dumps({"peak_rss_mib": peak_rss_since_exec_mib(), "env_steps": result.env_steps}))
+"""
+
+
+def memory_probe(task: str, population: int, threads: int, steps: int = MEMORY_PROBE_STEPS) -> float:
+    """Peak RSS (MiB) of a fresh process that evaluates P simulations of the engine."""
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE, task, str(population), str(threads), str(steps)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(json.loads(out.stdout.strip().splitlines()[-1])["peak_rss_mib"])
+
+
+def startup_seconds(task: str) -> list[dict]:
+    """Wall time of `python run.py evolve [--task T --condition E] --generations 1 --steps 1`, run
+    twice each (the second run finds every kernel in Taichi's cache)."""
+    commands = [[], ["--task", task, "--condition", CONDITION]]
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, extra in enumerate(commands):
+            times = []
+            for attempt in range(2):
+                start = time.perf_counter()
+                subprocess.run(
+                    [
+                        sys.executable,
+                        "run.py",
+                        "evolve",
+                        *extra,
+                        "--generations",
+                        "1",
+                        "--steps",
+                        "1",
+                        "--quiet",
+                        "--out",
+                        str(Path(tmp) / f"run{k}-{attempt}"),
+                    ],
+                    cwd=ROOT,
+                    check=True,
+                    capture_output=True,
+                )
+                times.append(time.perf_counter() - start)
+            results.append(
+                {"command": " ".join(["python run.py evolve", *extra]), "first_s": times[0], "second_s": times[1]}
+            )
+    return results
+
+
+def run(settings: Settings, progress: Callable[[str], None] | None = None) -> dict:
+    """The whole benchmark; returns the report (see `format_report` and the JSON keys)."""
+    import kernels
+
+    started = time.perf_counter()
+    load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    if not kernels.is_initialized():
+        kernels.init(threads=max(settings.threads))
+    obs_norm, dt = priming_norm(settings.task, settings.steps, settings.seed)
+    rows = []
+    for population in settings.populations:
+        if progress:
+            progress(f"P = {population}")
+        rows.extend(measure_population(settings, population, obs_norm, dt, progress))
+    memory = []
+    if settings.memory:
+        for population in settings.populations:
+            memory.append(
+                {
+                    "P": population,
+                    "threads": max(settings.threads),
+                    "peak_rss_mib": memory_probe(settings.task, population, max(settings.threads)),
+                }
+            )
+    startup = startup_seconds(settings.task) if settings.startup else None
+    return {
+        "settings": asdict(settings),
+        "command": command_line(settings),
+        "rows": rows,
+        "memory": memory,
+        "memory_method": RSS_METHOD + "; one fresh process per P building the engine's evaluator and "
+        f"evaluating {MEMORY_PROBE_STEPS} steps",
+        "process_peak_rss_mib": peak_rss_mib(),
+        "startup": startup,
+        "cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "load_average": None if load_start is None else {"start": load_start, "end": os.getloadavg()[0]},
+        "wall_s": time.perf_counter() - started,
+    }

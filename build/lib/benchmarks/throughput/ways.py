@@ -1,0 +1,410 @@
+"""The ways (a) physics, (a*) replay, (b) engine, (c) reference and (d) older of evaluating a
+population, each a candidate with `run()` -> (env-steps, seconds); see `benchmarks.throughput`."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from .settings import ACTION_BATCHES, CONDITION
+
+
+@contextlib.contextmanager
+def quiet_native_output():
+    """Silence stdout and stderr at the file-descriptor level (MuJoCo's C warnings, e.g. Gymnasium's
+    HalfCheetah XML compiling with the deprecated settotalmass once per env)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved:
+            os.close(fd)
+
+
+def engine_config(task: str, population: int, threads: int, steps: int, seed: int = 0):
+    """The benchmark's run config: the task's file, condition E, one rollout per individual."""
+    from engine import config as cfg
+
+    return cfg.resolve(
+        task=task,
+        condition=CONDITION,
+        options={
+            "repeats": 1,
+            "threads": threads,
+            "seed": seed,
+            "task": {"steps": steps},
+            "strategy": {"population": max(2, population)},
+        },
+    )
+
+
+def network_settings(config, dt: float) -> dict:
+    from engine import config as cfg
+
+    policy = config.policy
+    return dict(
+        window=policy.window,
+        update_every=cfg.update_every(policy, dt),
+        normalization=policy.normalization,
+        clip=policy.clip,
+        rule=policy.rule,
+        eta=policy.eta,
+    )
+
+
+# -- the four ways ---------------------------------------------------------------------------------
+class _SplitPools:
+    """P simulations as the engine's lanes hold them (`engine.evaluate.lane_bounds`): one
+    single-threaded pool per thread, each stepped by its own Python thread (the caller's runs the
+    first). Measured faster than one pool with `threads` native threads, which meet at a barrier on
+    every step (and burn CPU waiting there on a loaded machine), so it is the stricter floor."""
+
+    def __init__(self, task: str, population: int, threads: int, kwargs: dict):
+        import envs
+        from engine.evaluate import lane_bounds
+
+        self.bounds = lane_bounds(population, threads)
+        self.pools = []
+        try:
+            for start, stop in self.bounds:
+                # the engine's variants: the repeat index, and the benchmark runs one repeat
+                variants = np.zeros(stop - start, int)
+                self.pools.append(envs.make_pool(task, stop - start, threads=1, variants=variants, **kwargs))
+        except BaseException:
+            self.close()
+            raise
+        self.executor = ThreadPoolExecutor(len(self.pools) - 1) if len(self.pools) > 1 else None
+
+    def timed(self, work: Callable[[int], int]) -> tuple[int, float]:
+        """Run work(k) for every pool k in parallel; (total env-steps, seconds)."""
+        start = time.perf_counter()
+        futures = [self.executor.submit(work, k) for k in range(1, len(self.pools))]
+        env_steps = work(0)
+        env_steps += sum(future.result() for future in futures)
+        return env_steps, time.perf_counter() - start
+
+    def close(self) -> None:
+        if getattr(self, "executor", None) is not None:
+            self.executor.shutdown(wait=True)
+            self.executor = None
+        for pool in self.pools:
+            pool.close()
+        self.pools = []
+
+
+#: MuJoCo's per-simulation counters that set the cost of a step: active contacts, constraint rows
+#: and the main island's solver iterations (read after each env-step, i.e. its last mj_step).
+PHYSICS_COUNTERS = ("ncon", "nefc", "solver_niter")
+
+
+class _Counters:
+    """Sums of PHYSICS_COUNTERS over the simulations and steps of one untimed pass."""
+
+    def __init__(self):
+        self.sums = dict.fromkeys(PHYSICS_COUNTERS, 0.0)
+        self.samples = 0
+
+    def add(self, sims, ids) -> None:
+        for name in PHYSICS_COUNTERS:
+            values = sims.array(name)
+            values = values[:, 0] if values.ndim == 2 else values
+            self.sums[name] += float(values.sum() if ids is None else values[ids].sum())
+        self.samples += sims.num_envs if ids is None else len(ids)
+
+    def means(self) -> dict:
+        return {name: total / max(self.samples, 1) for name, total in self.sums.items()}
+
+
+def count_physics(candidate) -> dict:
+    """One untimed pass of a Physics or Replay candidate with the counters read after every step."""
+    counters = [_Counters() for _ in candidate.split.pools]
+    candidate.run(counters)
+    merged = _Counters()
+    for c in counters:
+        for name in PHYSICS_COUNTERS:
+            merged.sums[name] += c.sums[name]
+        merged.samples += c.samples
+    return merged.means()
+
+
+class Physics:
+    """(a) the pools' raw backend: random controls in, task.apply_actions (frame_skip mj_steps) out."""
+
+    def __init__(self, task: str, population: int, threads: int, steps: int, seed: int, kwargs: dict):
+        self.split = _SplitPools(task, population, threads, kwargs)
+        self.steps, self.population, self.seed = steps, population, seed
+        rng = np.random.default_rng([seed, population, 0xA])
+        pool = self.split.pools[0]
+        low, high = pool.action_low.astype(np.float64), pool.action_high.astype(np.float64)
+        batches = [rng.uniform(low, high, (population, pool.act_dim)) for _ in range(ACTION_BATCHES)]
+        self.actions = [[np.ascontiguousarray(b[start:stop]) for b in batches] for start, stop in self.split.bounds]
+
+    def run(self, counters: list | None = None) -> tuple[int, float]:
+        for (start, stop), pool in zip(self.split.bounds, self.split.pools):
+            pool.reset(np.arange(start, stop) + self.seed)
+
+        def work(k: int) -> int:
+            pool, actions = self.split.pools[k], self.actions[k]
+            task, sims = pool.task, pool.sims
+            counter = None if counters is None else counters[k]
+            for t in range(self.steps):
+                task.apply_actions(sims, actions[t % ACTION_BATCHES], None)
+                if counter is not None:
+                    counter.add(sims, None)
+            return pool.num_envs * self.steps
+
+        return self.split.timed(work)
+
+    def close(self) -> None:
+        self.split.close()
+
+
+class Engine:
+    """(b) the engine's full evaluation of one generation."""
+
+    GENERATION = 1
+
+    def __init__(self, task: str, population: int, threads: int, steps: int, seed: int, obs_norm):
+        from engine.evaluate import Evaluator
+
+        self.config = engine_config(task, population, threads, steps, seed)
+        self.evaluator = Evaluator(self.config, population, threads=threads)
+        rng = np.random.default_rng([seed, population, 0xB])
+        self.genomes = rng.uniform(-1.0, 1.0, (population, self.evaluator.genome_size))
+        self.obs_norm = obs_norm
+
+    def run(self) -> tuple[int, float]:
+        start = time.perf_counter()
+        result = self.evaluator.evaluate(self.genomes, self.GENERATION, self.obs_norm)
+        return result.env_steps, time.perf_counter() - start
+
+    def record(self) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray | None]], dict]:
+        """Run the evaluation once (untimed) and return its env seeds, per step the actions it
+        stepped the simulations with ((float32 (n, act_dim), global ids or None for all)), and where
+        its CPU time went: us per env-step of each lane thread's time (`time.thread_time`) in the
+        physics (the backend's step), in the rest of `Pool.step` (observations, rewards, flags), in
+        the policy kernel, in the once-per-rollout setup (env resets with Gymnasium's seeding,
+        genome loading, W0 draws; it shrinks with the rollout length) and in everything else
+        (normalization, statistics, bookkeeping), summed over the lanes."""
+        from engine.evaluate import _ENV_STREAM, rollout_seeds
+
+        lanes = self.evaluator.lanes
+        records: list[list] = [[] for _ in lanes]
+        clocks = [dict(physics=0.0, pool=0.0, kernel=0.0, setup=0.0, lane=0.0) for _ in lanes]
+
+        def clocked(fn, clock, key):
+            def timed(*args, **kwargs):
+                start = time.thread_time()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    clock[key] += time.thread_time() - start
+
+            return timed
+
+        for lane, record, clock in zip(lanes, records, clocks):
+            pool_step = clocked(lane.pool.step, clock, "pool")
+
+            def step(actions, ids=None, _step=pool_step, _record=record):
+                _record.append((np.array(actions, np.float32), None if ids is None else np.array(ids)))
+                return _step(actions, ids)
+
+            # instance attributes shadowing the methods, removed below
+            lane.pool.step = step
+            lane.pool.sims.step = clocked(lane.pool.sims.step, clock, "physics")
+            lane.policy.step = clocked(lane.policy.step, clock, "kernel")
+            lane.pool.reset = clocked(lane.pool.reset, clock, "setup")
+            lane.policy.reset = clocked(lane.policy.reset, clock, "setup")
+            lane.policy.set_genomes = clocked(lane.policy.set_genomes, clock, "setup")
+            lane.run = clocked(lane.run, clock, "lane")
+        try:
+            result_steps, _ = self.run()
+        finally:
+            for lane in lanes:
+                del lane.pool.step, lane.pool.sims.step, lane.policy.step, lane.run
+                del lane.pool.reset, lane.policy.reset, lane.policy.set_genomes
+        per = 1e6 / max(result_steps, 1)
+        physics = sum(c["physics"] for c in clocks)
+        pool_rest = sum(c["pool"] for c in clocks) - physics
+        kernel = sum(c["kernel"] for c in clocks)
+        setup = sum(c["setup"] for c in clocks)
+        other = sum(c["lane"] for c in clocks) - physics - pool_rest - kernel - setup
+        cpu_split = {
+            "physics": physics * per,
+            "pool_obs_reward": pool_rest * per,
+            "kernel": kernel * per,
+            "setup": setup * per,
+            "engine_rest": other * per,
+        }
+        steps = []
+        for t in range(max(len(record) for record in records)):
+            parts = [(lane, record[t]) for lane, record in zip(lanes, records) if t < len(record)]
+            if len(parts) == len(lanes) and all(ids is None for _, (_, ids) in parts):
+                steps.append((np.concatenate([a for _, (a, _) in parts]), None))
+                continue
+            ids = np.concatenate([lane.start + (np.arange(lane.n) if i is None else i) for lane, (_, i) in parts])
+            steps.append((np.concatenate([a for _, (a, _) in parts]), ids))
+        seeds = rollout_seeds(
+            self.config.seed, self.GENERATION, np.arange(self.evaluator.num_individuals), 1, _ENV_STREAM
+        )
+        return seeds, steps, cpu_split
+
+    def close(self) -> None:
+        self.evaluator.close()
+
+
+class Replay:
+    """(a*) physics alone on exactly (b)'s simulations: the engine's reset seeds and the actions it
+    applied (recorded from one evaluation) written to the controls and stepped, nothing else; bit
+    for bit the same trajectories, so b/a* is the cost of everything but the physics."""
+
+    def __init__(self, task: str, population: int, threads: int, seeds: np.ndarray, steps: list, kwargs: dict):
+        self.split = _SplitPools(task, population, threads, kwargs)
+        self.seeds = seeds
+        self.steps = [[] for _ in self.split.pools]  # per pool: (actions, local ids or None)
+        for actions, ids in steps:
+            for k, (start, stop) in enumerate(self.split.bounds):
+                if ids is None:
+                    self.steps[k].append((actions[start:stop], None))
+                    continue
+                lo, hi = np.searchsorted(ids, [start, stop])
+                if hi > lo:
+                    local = ids[lo:hi] - start
+                    self.steps[k].append((actions[lo:hi], None if len(local) == stop - start else local))
+
+    def run(self, counters: list | None = None) -> tuple[int, float]:
+        for (start, stop), pool in zip(self.split.bounds, self.split.pools):
+            pool.reset(self.seeds[start:stop])
+
+        def work(k: int) -> int:
+            pool = self.split.pools[k]
+            task, sims, env_steps = pool.task, pool.sims, 0
+            counter = None if counters is None else counters[k]
+            for actions, ids in self.steps[k]:
+                task.apply_actions(sims, actions, ids)
+                env_steps += len(actions)
+                if counter is not None:
+                    counter.add(sims, ids)
+            return env_steps
+
+        return self.split.timed(work)
+
+    def close(self) -> None:
+        self.split.close()
+
+
+def _numpy_network(config, obs_dim: int, act_dim: int, dt: float, population: int):
+    """The engine's HAN (same sizes and condition) as the numpy twin, float32."""
+    from engine.policies import policy_sizes
+    from kernels.reference import ReferenceHebbianMLP
+
+    sizes = policy_sizes(config.policy, obs_dim, act_dim)
+    return ReferenceHebbianMLP(sizes, population, dtype="float32", **network_settings(config, dt))
+
+
+class Reference:
+    """(c) gymnasium.make_vec(sync) + the HAN batched in numpy, normalization and statistics included."""
+
+    def __init__(self, task: str, population: int, steps: int, seed: int, obs_norm, dt: float):
+        import gymnasium
+
+        import envs  # noqa: F401  (registers the han/ tasks with Gymnasium)
+
+        self.config = config = engine_config(task, population, 1, steps, seed)
+        with quiet_native_output():
+            self.vec = gymnasium.make_vec(task, num_envs=population, vectorization_mode="sync", **config.task.kwargs)
+        obs_dim = self.vec.single_observation_space.shape[0]
+        act_dim = self.vec.single_action_space.shape[0]
+        self.net = _numpy_network(config, obs_dim, act_dim, dt, population)
+        self.net.set_genomes(
+            np.random.default_rng([seed, population, 0xC]).uniform(-1.0, 1.0, (population, self.net.genome_size))
+        )
+        self.steps, self.population, self.seed, self.obs_norm = steps, population, seed, obs_norm
+
+    def run(self) -> tuple[int, float]:
+        from engine.normalization import RunningNorm
+
+        config, net, vec, norm = self.config, self.net, self.vec, self.obs_norm
+        clip, obs_clip = config.task.action_clip, config.obs_clip or None
+        net.reset(seed=self.seed)
+        obs, _ = vec.reset(seed=self.seed)
+        start = time.perf_counter()
+        seen = RunningNorm(obs.shape[1])
+        returns = np.zeros(self.population)
+        alive = np.ones(self.population, bool)
+        env_steps = 0
+        for _ in range(self.steps):
+            seen.update(obs if alive.all() else obs[alive])
+            actions = np.clip(net.step(norm.normalize(obs, clip=obs_clip)), -clip, clip)
+            obs, reward, terminated, truncated, _ = vec.step(actions)
+            env_steps += int(alive.sum())
+            returns += np.where(alive, reward, 0.0)
+            alive &= ~terminated
+            if not alive.any():
+                break
+        return env_steps, time.perf_counter() - start
+
+    def close(self) -> None:
+        self.vec.close()
+
+
+class Older:
+    """(d) one gymnasium.make env and one numpy network per individual, the episodes in turn."""
+
+    def __init__(self, task: str, population: int, steps: int, seed: int, obs_norm, dt: float):
+        import gymnasium
+
+        import envs  # noqa: F401
+
+        self.config = config = engine_config(task, population, 1, steps, seed)
+        with quiet_native_output():
+            self.envs = [gymnasium.make(task, **config.task.kwargs) for _ in range(population)]
+        obs_dim = self.envs[0].observation_space.shape[0]
+        act_dim = self.envs[0].action_space.shape[0]
+        rng = np.random.default_rng([seed, population, 0xD])
+        self.nets = [_numpy_network(config, obs_dim, act_dim, dt, 1) for _ in range(population)]
+        for net in self.nets:
+            net.set_genomes(rng.uniform(-1.0, 1.0, (1, net.genome_size)))
+        self.steps, self.seed, self.obs_norm = steps, seed, obs_norm
+
+    def run(self) -> tuple[int, float]:
+        from engine.normalization import RunningNorm
+
+        config, norm = self.config, self.obs_norm
+        clip, obs_clip = config.task.action_clip, config.obs_clip or None
+        env_steps, seconds = 0, 0.0
+        for i, (env, net) in enumerate(zip(self.envs, self.nets)):
+            net.reset(seed=self.seed + i)
+            obs, _ = env.reset(seed=self.seed + i)
+            start = time.perf_counter()
+            seen = RunningNorm(obs.shape[0])
+            episode_return = 0.0
+            for _ in range(self.steps):
+                seen.update(obs[None])
+                action = np.clip(net.step(norm.normalize(obs[None], clip=obs_clip))[0], -clip, clip)
+                obs, reward, terminated, truncated, _ = env.step(action)
+                env_steps += 1
+                episode_return += reward
+                if terminated:
+                    break
+            seconds += time.perf_counter() - start
+        return env_steps, seconds
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()

@@ -1,0 +1,1 @@
+"""Evolution engine: evaluation, ES strategies, observation normalization, checkpoints, analysis."""

@@ -1,0 +1,161 @@
+"""`python run.py bench ...`: speed benchmarks."""
+
+from __future__ import annotations
+
+import click
+
+from . import fail, int_option
+
+
+def _positive_list(name: str, text: str) -> list[int]:
+    try:
+        values = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        values = []
+    if not values or any(v < 1 for v in values):
+        fail(f"{name} must be a comma-separated list of positive integers; got {text!r}")
+    return values
+
+
+def _populations(text: str) -> list[int]:
+    return _positive_list("--populations", text)
+
+
+def _throughput_options(command):
+    """The options of the full benchmark, shared by `bench` itself and `bench throughput`."""
+    from benchmarks import throughput as tp
+
+    options = [
+        click.option("--task", default=tp.DEFAULT_TASK, show_default=True, help="Task id."),
+        click.option(
+            "--populations",
+            default=",".join(map(str, tp.DEFAULT_POPULATIONS)),
+            show_default=True,
+            help="Comma-separated population sizes P (simulations).",
+        ),
+        click.option(
+            "--threads",
+            "thread_list",
+            default=",".join(map(str, tp.DEFAULT_THREADS)),
+            show_default=True,
+            help="Comma-separated thread counts for (a) and (b).",
+        ),
+        int_option("--steps", tp.DEFAULT_STEPS, "Steps per rollout of (a) physics alone and (b) the engine."),
+        int_option(
+            "--slow-steps",
+            tp.DEFAULT_SLOW_STEPS,
+            "Steps per rollout of the slow (c) make_vec and (d) per-individual ways.",
+        ),
+        int_option("--repeats", tp.DEFAULT_REPEATS, "Interleaved rounds; the table shows medians."),
+        int_option("--slow-max-population", tp.DEFAULT_SLOW_MAX_POPULATION, "Run (c) and (d) only up to this P."),
+        click.option("--force-slow", is_flag=True, help="Run (c) and (d) at every P."),
+        click.option("--no-memory", is_flag=True, help="Skip the per-P peak-memory processes."),
+        click.option("--no-startup", is_flag=True, help="Skip the `run.py evolve` start-up timing."),
+        click.option(
+            "--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON."
+        ),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def _run_throughput(
+    task,
+    populations,
+    thread_list,
+    steps,
+    slow_steps,
+    repeats,
+    slow_max_population,
+    force_slow,
+    no_memory,
+    no_startup,
+    json_path,
+) -> None:
+    import envs
+    from benchmarks import throughput as tp
+    from engine.files import write_json
+
+    if task not in envs.TASKS:
+        fail(f"--task must be one of {', '.join(sorted(envs.TASKS))}; got {task!r}")
+    settings = tp.Settings(
+        task=task,
+        populations=tuple(_populations(populations)),
+        threads=tuple(_positive_list("--threads", thread_list)),
+        steps=steps,
+        slow_steps=slow_steps,
+        repeats=repeats,
+        slow_max_population=slow_max_population,
+        force_slow=force_slow,
+        memory=not no_memory,
+        startup=not no_startup,
+    )
+    report = tp.run(settings, progress=lambda line: click.echo(line, err=True))
+    click.echo(tp.format_report(report))
+    if json_path is not None:
+        try:
+            write_json(json_path, report, indent=2, sort_keys=False)
+        except OSError as error:
+            fail(f"cannot write --json {json_path}: {error}")
+
+
+@click.group("bench", invoke_without_command=True)
+@_throughput_options
+@click.pass_context
+def bench(ctx: click.Context, **options) -> None:
+    """Speed benchmarks. Without a subcommand: the full throughput benchmark (= `bench throughput`).
+
+    Env-steps/s of (a) physics alone, (b) the engine's evaluation, (c) gymnasium.make_vec + numpy
+    and (d) one gymnasium env + numpy net per individual, with the ratios b/a, b/c, b/d, peak
+    memory and start-up time; see benchmarks/throughput/.
+    """
+    if ctx.invoked_subcommand is None:
+        _run_throughput(**options)
+
+
+@bench.command("throughput")
+@_throughput_options
+def bench_throughput(**options) -> None:
+    """The full throughput benchmark (what plain `bench` runs)."""
+    _run_throughput(**options)
+
+
+@bench.command("kernels")
+@click.option("--populations", default="128,512,2048,8192", show_default=True, help="Comma-separated population sizes.")
+@int_option("--steps", 100, "Steps per timed block.")
+@int_option("--repeats", 5, "Interleaved timed blocks per implementation; the table shows their median.")
+@click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Threads of the Taichi kernel's population loop (default: 1 below 1024 individuals, "
+    "above a serial or a parallel loop per step, whichever has been faster lately).",
+)
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also write the rows as a JSON list of {P, taichi_us, numpy_us, ratio}.",
+)
+def bench_kernels(populations: str, steps: int, repeats: int, threads: int | None, json_path: str | None) -> None:
+    """Taichi HebbianMLP vs the same math batched in numpy: us per individual-step.
+
+    17-16-6 HalfCheetah net, window 10, update_every 4, max normalization, float32.
+    """
+    from benchmarks.kernel_speed import format_kernel_table, json_rows, kernel_rows
+    from engine.files import write_json
+
+    sizes = _populations(populations)
+    rows = kernel_rows(sizes, steps=steps, repeats=repeats, threads=threads)
+    click.echo(format_kernel_table(rows, steps, repeats))
+    if json_path is not None:
+        try:
+            write_json(json_path, json_rows(rows), indent=2, sort_keys=False)
+        except OSError as error:
+            fail(f"cannot write --json {json_path}: {error}")
+
+
+def register(cli: click.Group) -> None:
+    cli.add_command(bench)

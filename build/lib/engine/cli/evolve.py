@@ -1,0 +1,254 @@
+"""`python run.py evolve`: one run, or the paper's window x f_hebb grid with --grid."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from pathlib import Path
+
+import click
+
+from engine.cli import fail
+
+DEFAULT_CONFIG = "default.toml"
+CONNECT_LIMIT_S = 60
+
+
+def _options_layer(task, condition, strategy, generations, population, repeats, steps, seed, threads):
+    layer: dict = {}
+    if strategy is not None:
+        layer.setdefault("strategy", {})["name"] = strategy
+    if population is not None:
+        layer.setdefault("strategy", {})["population"] = population
+    if steps is not None:
+        layer.setdefault("task", {})["steps"] = steps
+    for key, value in (("generations", generations), ("repeats", repeats), ("seed", seed), ("threads", threads)):
+        if value is not None:
+            layer[key] = value
+    return layer
+
+
+def _progress_printer(quiet: bool, prefix: str = ""):
+    def show(progress) -> None:
+        if quiet:
+            return
+        row = progress.row
+        best, mean, so_far = (
+            f"{'n/a':>10}" if row[key] is None else f"{row[key]:10.2f}"
+            for key in ("best_fitness", "mean_fitness", "best_so_far")
+        )
+        diverged = f"  diverged {row['diverged']}" if row["diverged"] else ""
+        click.echo(
+            f"{prefix}gen {progress.generation:4d}/{progress.generations}  best {best}  mean {mean}  "
+            f"best so far {so_far}  {row['env_steps_per_s']:9.0f} env-steps/s  "
+            f"left {row['eta_s']:7.1f} s{diverged}"
+        )
+
+    return show
+
+
+def _backend_for(name, ray_address, workers, grid):
+    """None for the local backend; a connected RayBackend for "ray" (one-line errors, exit 2)."""
+    from engine.backends import BackendError, make
+
+    try:
+        backend = make(name, ray_address, workers)
+    except BackendError as error:
+        fail(str(error))
+    if name == "local":
+        return None
+    if grid:
+        fail("--grid runs on the local backend only; run the cells one by one with --backend ray")
+    # ray.init retries an address that answers but is no Ray head for minutes: bound the wait.
+    watchdog = threading.Timer(CONNECT_LIMIT_S, _give_up_connecting, args=(ray_address,))
+    watchdog.daemon = True
+    watchdog.start()
+    try:
+        backend.connect()
+    except BackendError as error:
+        fail(str(error))
+    finally:
+        watchdog.cancel()
+    return backend
+
+
+def _give_up_connecting(address) -> None:
+    click.echo(f"error: no Ray cluster answered at {address or 'this machine'} within {CONNECT_LIMIT_S} s", err=True)
+    os._exit(2)
+
+
+def _ray_shards(config, backend, config_file, assignments):
+    """A fresh Ray run gets one shard per worker unless backend.shards was given (file or --set)."""
+    from engine import config as cfg
+
+    given = any(a.split("=", 1)[0].strip() == "backend.shards" for a in assignments)
+    if config_file:
+        given = given or "shards" in cfg.load_file(config_file).get("backend", {})
+    if given:
+        return config
+    shards = min(backend.planned_workers(config.threads or 1), config.strategy.population)
+    return cfg.validate(cfg.merge(config, {"backend": {"shards": shards}}))
+
+
+def _network(config) -> str:
+    """'hebbian 17-16-6, 1840 parameters': the policy the run evolves (a one-simulation pool gives the
+    task's observation and action sizes)."""
+    import envs
+    from engine.policies import genome_size, policy_sizes
+
+    pool = envs.make_pool(config.task.id, 1, threads=1, **config.task.kwargs)
+    try:
+        sizes = policy_sizes(config.policy, pool.obs_dim, pool.act_dim)
+        count = genome_size(config.policy, pool.obs_dim, pool.act_dim)
+    finally:
+        pool.close()
+    return f"{config.policy.kind} {'-'.join(map(str, sizes))}, {count} parameters"
+
+
+def register(cli: click.Group) -> None:
+    @cli.command()
+    @click.option("--task", help="Task id, e.g. Swimmer-v5, HalfCheetah-v5, han/Go1Walk-v0.")
+    @click.option("--condition", help="Preset: A-E, static, static-bias, gru.")
+    @click.option("--strategy", help="simple-es, openai-es, cma-es or package.module:ClassName.")
+    @click.option("--generations", type=int)
+    @click.option("--population", type=int)
+    @click.option("--repeats", type=int)
+    @click.option("--steps", type=int, help="Environment steps per episode.")
+    @click.option("--seed", type=int)
+    @click.option("--threads", type=int, help="Threads for physics and kernels (0: all cores).")
+    @click.option(
+        "--out", type=click.Path(file_okay=False), help="Run folder (default runs/<task>-<condition>-s<seed>)."
+    )
+    @click.option("--config", "config_file", type=click.Path(dir_okay=False), help="A TOML config file.")
+    @click.option(
+        "--set",
+        "assignments",
+        multiple=True,
+        metavar="KEY=VALUE",
+        help="Override any config key, e.g. --set policy.window=10 (repeatable).",
+    )
+    @click.option("--resume", is_flag=True, help="Continue the run in --out from its latest checkpoint.")
+    @click.option("--grid", is_flag=True, help="Run the paper's grid: window x f_hebb x seeds.")
+    @click.option("--grid-windows", default="1,2,4,10,20", show_default=True)
+    @click.option("--grid-hz", default="1,5,10,20", show_default=True)
+    @click.option("--grid-seeds", default="0", show_default=True)
+    @click.option("--quiet", is_flag=True, help="No per-generation progress lines.")
+    @click.option(
+        "--backend",
+        "backend_name",
+        type=click.Choice(["local", "ray"]),
+        default="local",
+        show_default=True,
+        help='Where rollouts run: this process, or Ray actors (pip install -e ".[ray]").',
+    )
+    @click.option(
+        "--ray-address",
+        metavar="auto|HOST:PORT",
+        help="Ray cluster: auto (the one this machine joined with `ray start`) or the head's HOST:PORT; "
+        "default: a private Ray instance on this machine.",
+    )
+    @click.option(
+        "--workers",
+        type=int,
+        help="Ray actors (default: the cluster's CPUs / threads per worker); each uses --threads threads (1 when 0).",
+    )
+    def evolve(
+        task,
+        condition,
+        strategy,
+        generations,
+        population,
+        repeats,
+        steps,
+        seed,
+        threads,
+        out,
+        config_file,
+        assignments,
+        resume,
+        grid,
+        grid_windows,
+        grid_hz,
+        grid_seeds,
+        quiet,
+        backend_name,
+        ray_address,
+        workers,
+    ):
+        """Evolve a population of controllers (with no options: the built-in default, Swimmer HAN E)."""
+        from engine import config as cfg
+        from engine import runs
+        from engine.evolve import RunFolderError
+        from engine.evolve import evolve as run_evolution
+
+        options = _options_layer(task, condition, strategy, generations, population, repeats, steps, seed, threads)
+        if grid and task is None and config_file is None:
+            task = "HalfCheetah-v5"
+        if task is None and condition is None and config_file is None and not resume:
+            config_file = str(cfg.CONFIG_DIR / DEFAULT_CONFIG)
+        try:
+            if resume and not grid:
+                if not out or not (Path(out) / "config.json").exists():
+                    fail(f"--resume needs --out pointing at a run folder; {out!r} has no config.json")
+                config = cfg.merge(
+                    runs.read_config(Path(out)), {k: v for k, v in options.items() if k == "generations"}
+                )
+            else:
+                config = cfg.resolve(
+                    task=task, condition=condition, config_file=config_file, options=options, assignments=assignments
+                )
+        except cfg.ConfigError as error:
+            fail(str(error))
+        backend = _backend_for(backend_name, ray_address, workers, grid)
+        if backend is not None and not resume:
+            config = _ray_shards(config, backend, config_file, assignments)
+        if grid:
+            from engine.grid import parse_list, run_grid
+
+            try:
+                cells = dict(
+                    windows=parse_list("grid-windows", grid_windows, int),
+                    hebb_hz=parse_list("grid-hz", grid_hz, float),
+                    seeds=parse_list("grid-seeds", grid_seeds, int),
+                )
+            except ValueError as error:
+                fail(str(error))
+            out = Path(out or f"runs/grid-{config.task.id.split('/')[-1]}")
+            run_grid(config, out, **cells, progress=lambda prefix: _progress_printer(quiet, prefix))
+            click.echo(f"grid summary: {out / 'grid.md'}")
+            return
+        out = Path(out or f"runs/{config.task.id.split('/')[-1]}-{config.condition or 'custom'}-s{config.seed}")
+        if not quiet:
+            click.echo(
+                f"run folder {out}: {config.task.id}, condition {config.condition or 'custom'}, {_network(config)}, "
+                f"{config.strategy.name} population {config.strategy.population} x {config.repeats} repeats, "
+                f"{config.task.steps} steps, {config.generations} generations"
+            )
+        if backend is not None and not quiet:
+            nodes, threads = backend.cluster_nodes(), config.threads or 1
+            workers = min(backend.planned_workers(threads), config.backend.shards)
+            click.echo(
+                f"Ray: {backend.cluster_cpus()} CPUs on {nodes} node{'s' * (nodes != 1)}; {workers} "
+                f"worker{'s' * (workers != 1)} x {threads} thread{'s' * (threads != 1)}, "
+                f"{config.backend.shards} shard{'s' * (config.backend.shards != 1)}"
+            )
+        from engine.backends import BackendError
+
+        started = time.perf_counter()
+        try:
+            summary = run_evolution(config, out, resume=resume, on_generation=_progress_printer(quiet), backend=backend)
+        except (RunFolderError, cfg.ConfigError) as error:
+            fail(str(error))
+        except BackendError as error:
+            again = f" --ray-address {ray_address}" if ray_address else ""
+            hint = f"; continue with: python run.py evolve --out {out} --resume --backend {backend_name}{again}"
+            fail(f"{error}{hint if runs.checkpoint_exists(out / runs.LATEST) else ''}", code=1)
+        finally:
+            if backend is not None:
+                backend.close()
+        if not quiet:
+            click.echo(
+                f"done in {time.perf_counter() - started:.1f} s: best fitness {summary['best_fitness']}, "
+                f"{summary['env_steps']} env steps; summary in {out / 'summary.json'}"
+            )

@@ -1,0 +1,319 @@
+"""Population x repeats rollouts in one batched pass through the policy kernels and the env pool.
+
+Simulation s = i * repeats + r runs repeat r of individual i. Every random number of a rollout (the
+environment's reset noise and the initial weights) derives from (run seed, generation, individual
+index, repeat), never from which worker or shard evaluates it, so a population split across
+machines gives the same numbers.
+
+How it is fast (see README "Throughput"): the simulations are split into one *lane* per thread,
+each lane a contiguous block of simulations with its own env pool (one single-threaded
+`mujoco.batch.Batch`) and its own policy object. Each lane runs the whole rollout loop (the
+`engine.rollout.Rollout` step that deployments use too) in its own Python thread (the caller's
+thread runs lane 0). The policy kernels, the observation normalization and the bookkeeping hold
+the GIL, MuJoCo's stepping releases it, so one lane's policy work overlaps the other lanes' physics
+and every core stays busy; a lane never waits for another until the rollouts end. Per step a lane
+does a fixed handful of numpy calls on preallocated buffers (no per-step allocation of
+population-sized arrays).
+
+Every number of a simulation depends only on that simulation (the batch and the kernels compute
+each simulation and individual alone), so returns and fitness are bit-identical at any thread
+count and in any shard. The observation statistics are accumulated per simulation and reduced once
+at the end (`_ObsAccumulator`), also independently of the thread count.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+import envs
+import kernels
+from engine import config as cfg
+from engine.normalization import RunningNorm
+from engine.policies import build_policy
+from engine.rollout import Rollout, StepSettings
+
+_ENV_STREAM, _WEIGHT_STREAM = 0, 1
+
+
+# -- seeds -------------------------------------------------------------------------------------
+def rollout_seeds(
+    run_seed: int, generation: int | None, individuals: np.ndarray, repeats: int, stream: int
+) -> np.ndarray:
+    """One uint32 seed per (individual, repeat), individual-major; generation None: fixed per slot:
+    ``SeedSequence([run_seed, stream, (generation + 1,) individual, repeat]).generate_state(1)[0]``.
+
+    One SeedSequence per rollout costs ~13 ms per generation for P = 512 and ~0.18 s for P = 8192
+    (both streams), about 0.1 % of a 1000-step generation (README, "Throughput").
+    """
+    head = [run_seed, stream] + ([] if generation is None else [generation + 1])
+    return np.array(
+        [
+            np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0]
+            for i in np.asarray(individuals).tolist()
+            for r in range(repeats)
+        ],
+        dtype=np.uint32,
+    )
+
+
+# -- observation statistics ------------------------------------------------------------------------
+class _ObsAccumulator:
+    """(count, mean, M2) of the observations of n simulations, a few elementwise adds per step.
+
+    Per simulation i it keeps n_i, S1_i = sum(x - c_i) and S2_i = sum((x - c_i)^2) with a fixed
+    shift c_i (the simulation's first observation), so a step costs a subtraction, two additions
+    and a multiplication over (n, obs_dim) float64 buffers instead of a reduction over the
+    population plus a Chan merge. `finish` turns them into each simulation's mean_i = c_i + S1_i/n_i
+    and m2_i = S2_i - S1_i^2/n_i (the shift keeps the cancellation in that difference at a few ulps
+    of S2_i, as the deviations from c_i are of the size of the spread) and combines the simulations
+    with the exact multi-group formula mean = sum(n_i mean_i)/N, M2 = sum(m2_i) + sum(n_i (mean_i -
+    mean)^2). Algebraically this is the count, mean and sum of squared deviations of all rows that
+    `RunningNorm.update` would have merged step by step; in floating point the two agree to ~1e-12
+    relative (tests/test_throughput.py). Rows with a non-finite entry are dropped, as
+    `batch_statistics` does: a step whose deviations do not sum to a finite number takes the exact
+    per-row path. The result does not depend on how the simulations are split into lanes.
+    """
+
+    def __init__(self, n: int, dim: int):
+        self.shift = np.zeros((n, dim))
+        self.s1 = np.zeros((n, dim))
+        self.s2 = np.zeros((n, dim))
+        self.counts = np.zeros(n, np.int64)
+        self._dev = np.zeros((n, dim))
+
+    def start(self, obs: np.ndarray) -> None:
+        np.copyto(self.shift, obs)
+        self.shift[~np.isfinite(self.shift)] = 0.0
+        self.s1.fill(0.0)
+        self.s2.fill(0.0)
+        self.counts.fill(0)
+
+    def add(self, obs: np.ndarray) -> None:
+        """Fold in one observation of every simulation."""
+        dev = self._dev
+        np.subtract(obs, self.shift, out=dev)
+        if not np.isfinite(dev.sum()):
+            self._add_rows(obs, np.arange(len(obs)))
+            return
+        self.s1 += dev
+        np.multiply(dev, dev, out=dev)
+        self.s2 += dev
+        self.counts += 1
+
+    def add_live(self, obs: np.ndarray, live: np.ndarray) -> None:
+        """Fold in the observations of the simulations `live` (int ids); `obs` has all n rows."""
+        self._add_rows(obs, live)
+
+    def _add_rows(self, obs: np.ndarray, ids: np.ndarray) -> None:
+        rows = obs[ids]
+        ids = ids[np.isfinite(rows).all(axis=1)] if not np.isfinite(rows.sum()) else ids
+        if len(ids) != len(rows):
+            rows = obs[ids]
+        dev = rows - self.shift[ids]
+        self.s1[ids] += dev
+        self.s2[ids] += dev * dev
+        self.counts[ids] += 1
+
+    @staticmethod
+    def finish(parts: list[_ObsAccumulator], dim: int) -> tuple[int, np.ndarray, np.ndarray]:
+        counts = np.concatenate([p.counts for p in parts])
+        total = int(counts.sum())
+        if total == 0:
+            return 0, np.zeros(dim), np.zeros(dim)
+        shift = np.concatenate([p.shift for p in parts])
+        s1 = np.concatenate([p.s1 for p in parts])
+        s2 = np.concatenate([p.s2 for p in parts])
+        used = counts > 0
+        n = counts[used].astype(np.float64)[:, None]
+        sim_mean = shift[used] + s1[used] / n
+        sim_m2 = np.maximum(s2[used] - s1[used] * s1[used] / n, 0.0)
+        mean = (n * sim_mean).sum(axis=0) / total
+        m2 = sim_m2.sum(axis=0) + (n * (sim_mean - mean) ** 2).sum(axis=0)
+        return total, mean, m2
+
+
+# -- evaluation --------------------------------------------------------------------------------
+@dataclass
+class EvalResult:
+    returns: np.ndarray
+    """(n, repeats) summed rewards of each rollout."""
+    fitness: np.ndarray
+    """(n,) mean return over repeats; -inf where the individual diverged (ranked last)."""
+    nonfinite: np.ndarray
+    """(n,) bool: weights or actions became NaN/inf in some repeat."""
+    obs_delta: tuple[int, np.ndarray, np.ndarray]
+    """(count, mean, M2) of the raw observations the rollouts saw, for Chan's merge."""
+    env_steps: int
+    """Environment steps simulated (live simulations only)."""
+
+
+def resolve_threads(threads: int) -> int:
+    return threads or os.cpu_count() or 1
+
+
+def lane_bounds(num_sims: int, threads: int) -> list[tuple[int, int]]:
+    """The lanes' [start, stop) blocks of simulations: one per thread, as even as can be, at least
+    two simulations each (the kernels compiled for a population of one round 1 ulp differently from
+    those for several, which would tie the results to the lane split)."""
+    lanes = max(1, min(threads, num_sims // 2))
+    bounds = np.linspace(0, num_sims, lanes + 1).round().astype(int)
+    return [(int(start), int(stop)) for start, stop in zip(bounds[:-1], bounds[1:])]
+
+
+class _Lane:
+    """Simulations [start, stop): an env pool with one physics thread and a policy of their own."""
+
+    def __init__(self, config: cfg.EvolveConfig, start: int, stop: int, update_every: int | None = None):
+        self.start, self.stop = start, stop
+        n = self.n = stop - start
+        # a simulation's variant (AntMutilated's leg) is its repeat: the same whatever the lane or shard
+        repeat_of_sim = np.arange(start, stop) % config.repeats
+        self.pool = envs.make_pool(config.task.id, n, threads=1, variants=repeat_of_sim, **config.task.kwargs)
+        self.obs_dim, self.act_dim = self.pool.obs_dim, self.pool.act_dim
+        self.update_every = cfg.update_every(config.policy, self.pool.dt) if update_every is None else update_every
+        self.policy = build_policy(
+            config.policy, self.obs_dim, self.act_dim, n, threads=1, update_every=self.update_every
+        )
+        self.rollout = Rollout(self.pool, self.policy)
+        self.returns = np.zeros(n)
+        self.seen = _ObsAccumulator(n, self.obs_dim)
+        self.env_steps = 0
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from Taichi's cache) every kernel `run` launches, in the building thread.
+
+        Taichi's compiler keeps global state (the kernel being compiled), so two lanes must never
+        compile at the same time; launching compiled kernels from several threads is safe, as each
+        launch holds the GIL. The policy's state is left to `run`'s reset.
+        """
+        policy = self.policy
+        policy.set_genomes(np.zeros((self.n, policy.genome_size)))
+        policy.reset(seed=0)
+        policy.step(self.rollout.policy_obs, out=self.rollout.actions)
+        policy.nonfinite()
+
+    def close(self) -> None:
+        self.pool.close()
+        self.policy.close()
+
+    def run(
+        self, genomes: np.ndarray, env_seeds: np.ndarray, weight_seeds: np.ndarray, settings: StepSettings, steps: int
+    ) -> None:
+        """One rollout of every simulation of the lane; results stay in the lane's buffers."""
+        rollout, seen, returns = self.rollout, self.seen, self.returns
+        self.policy.set_genomes(genomes)
+        self.policy.reset(seed=weight_seeds)
+        obs = rollout.start(env_seeds, settings)
+        seen.start(obs)
+        returns.fill(0.0)
+        for _ in range(steps):
+            live = rollout.live
+            if live is None:
+                seen.add(obs)
+            else:
+                seen.add_live(obs, live)
+            ids, reward, terminated = rollout.step()
+            if ids is None:
+                returns += reward
+            else:
+                returns[ids] += reward
+            if rollout.end_episodes(terminated):
+                break
+        self.env_steps = rollout.env_steps
+
+
+class Evaluator:
+    """Holds env pools and policies for `num_individuals` x repeats simulations across generations.
+
+    threads: lanes (one Python thread each, the caller's included) over which the simulations are
+    split, at most one per two simulations; None: config.threads (0: all cores).
+    """
+
+    def __init__(self, config: cfg.EvolveConfig, num_individuals: int, threads: int | None = None):
+        self.config = config
+        self.repeats = config.repeats
+        self.num_individuals = num_individuals
+        self.num_sims = num_individuals * self.repeats
+        threads = resolve_threads(threads if threads is not None else config.threads)
+        if not kernels.is_initialized():  # Taichi starts once per process; later evaluators share it
+            kernels.init(threads=threads)
+        bounds = lane_bounds(self.num_sims, threads)
+        self.threads = len(bounds)
+        self.lanes: list[_Lane] = []
+        try:
+            for start, stop in bounds:
+                self.lanes.append(_Lane(config, start, stop, self.lanes[0].update_every if self.lanes else None))
+        except BaseException:
+            self.close()
+            raise
+        first = self.lanes[0]
+        self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
+        self.update_every = first.update_every
+        self.genome_size = first.policy.genome_size
+        self._executor = (
+            ThreadPoolExecutor(len(self.lanes) - 1, thread_name_prefix="han-lane") if len(self.lanes) > 1 else None
+        )
+
+    def close(self) -> None:
+        executor = getattr(self, "_executor", None)
+        if executor is not None:
+            executor.shutdown(wait=True)
+            self._executor = None
+        for lane in self.lanes:
+            lane.close()
+        self.lanes = []
+
+    def evaluate(
+        self, genomes: np.ndarray, generation: int, obs_norm: RunningNorm, individuals: np.ndarray | None = None
+    ) -> EvalResult:
+        """Roll out `genomes` (n, d), n = num_individuals; `individuals` are their population indices."""
+        config, repeats = self.config, self.repeats
+        genomes = np.asarray(genomes, np.float64)
+        if genomes.shape != (self.num_individuals, self.genome_size):
+            raise ValueError(
+                f"genomes must have shape ({self.num_individuals}, {self.genome_size}); got {genomes.shape}"
+            )
+        if individuals is None:
+            individuals = np.arange(self.num_individuals)
+        weight_generation = generation if config.init_weights == "per-rollout" else None
+        env_seeds = rollout_seeds(config.seed, generation, individuals, repeats, _ENV_STREAM)
+        weight_seeds = rollout_seeds(config.seed, weight_generation, individuals, repeats, _WEIGHT_STREAM)
+        settings = StepSettings.frozen(
+            obs_norm if config.obs_norm else None,
+            action_clip=config.task.action_clip,
+            episode=config.task.episode,
+            obs_clip=config.obs_clip,
+        )
+
+        def lane_args(lane: _Lane):
+            sims = slice(lane.start, lane.stop)
+            rows = genomes[sims] if repeats == 1 else genomes[np.arange(lane.start, lane.stop) // repeats]
+            return rows, env_seeds[sims], weight_seeds[sims], settings, config.task.steps
+
+        futures = [self._executor.submit(lane.run, *lane_args(lane)) for lane in self.lanes[1:]]
+        try:
+            self.lanes[0].run(*lane_args(self.lanes[0]))
+        finally:
+            for future in futures:  # every lane finishes before its buffers are read or reused
+                future.exception()
+        for future in futures:
+            future.result()
+
+        returns = np.concatenate([lane.returns for lane in self.lanes])
+        nonfinite_sims = np.concatenate([lane.policy.nonfinite() for lane in self.lanes]) | ~np.isfinite(returns)
+        returns = np.where(np.isfinite(returns), returns, 0.0).reshape(self.num_individuals, repeats)
+        nonfinite = nonfinite_sims.reshape(self.num_individuals, repeats).any(axis=1)
+        fitness = np.where(nonfinite, -np.inf, returns.mean(axis=1))
+        obs_delta = _ObsAccumulator.finish([lane.seen for lane in self.lanes], self.obs_dim)
+        return EvalResult(
+            returns=returns,
+            fitness=fitness,
+            nonfinite=nonfinite,
+            obs_delta=obs_delta,
+            env_steps=sum(lane.env_steps for lane in self.lanes),
+        )

@@ -1,0 +1,39 @@
+"""MuJoCo locomotion tasks on raw `mujoco`, batched and stepped in native threads.
+
+    envs.make_vec(task_id, num_envs, threads=None, **task_kwargs)   # gymnasium.vector.VectorEnv
+    envs.make_pool(task_id, num_envs, threads=None, **task_kwargs)  # the engine's fast path
+    envs.TASKS                                                      # task_id -> task class
+
+Modules: `task` (the task interface and registry), `gymnasium_terms` (Gymnasium's formulas),
+`simulators` (MuJoCo backends), `pool` (`Pool`), `wrappers` (Gymnasium's APIs over a pool); `base`
+re-exports all a task module needs. One module per task below; importing `envs` registers them all
+(the `han/...` ones with Gymnasium too).
+"""
+
+from . import (  # noqa: F401  (each task module registers its task)
+    ant,
+    ant_mutilated,
+    go1,
+    half_cheetah,
+    hopper,
+    pendulum_cheetah,
+    swimmer,
+    velocity_cheetah,
+    walker2d,
+)
+from .pool import Pool, make_pool
+from .task import TASKS, Task, register_task, task_class
+from .wrappers import SingleEnv, VectorEnv, make_vec, register_gymnasium
+
+__all__ = [
+    "TASKS",
+    "Pool",
+    "SingleEnv",
+    "Task",
+    "VectorEnv",
+    "make_pool",
+    "make_vec",
+    "register_gymnasium",
+    "register_task",
+    "task_class",
+]

@@ -1,0 +1,109 @@
+"""Gymnasium's locomotion formulas, batched over simulations, for task modules.
+
+`reset_noise` (reset_model's draws), `state_observation` (qpos less the root position, then qvel),
+`in_open_range`, `locomotion_reward` (forward reward, healthy reward and termination, control and
+contact costs, with their info terms), `control_cost` and `xy_position_info`. Each rounds as
+Gymnasium's own env does, so that the tasks match it bit for bit (tests/envs).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "control_cost",
+    "in_open_range",
+    "locomotion_reward",
+    "reset_noise",
+    "state_observation",
+    "xy_position_info",
+]
+
+
+def control_cost(actions: np.ndarray, weight: float) -> np.ndarray:
+    """Gymnasium's `weight * sum(action**2)` per row, in the actions' dtype.
+
+    Gymnasium computes it on the float32 action, so the sum and the product are float32 there;
+    numpy's row reduction here rounds exactly as its reduction of each row alone does.
+    """
+    return weight * np.sum(np.square(actions), axis=1)
+
+
+def reset_noise(
+    rng: np.random.Generator,
+    init_qpos: np.ndarray,
+    init_qvel: np.ndarray,
+    scale: float,
+    normal_qvel: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gymnasium's reset_model draws, in its order: qpos + U(-scale, scale), then qvel + U(-scale,
+    scale), or qvel + scale * N(0, 1) with normal_qvel (HalfCheetah, Ant)."""
+    qpos = init_qpos + rng.uniform(low=-scale, high=scale, size=len(init_qpos))
+    if normal_qvel:
+        qvel = init_qvel + scale * rng.standard_normal(len(init_qvel))
+    else:
+        qvel = init_qvel + rng.uniform(low=-scale, high=scale, size=len(init_qvel))
+    return qpos, qvel
+
+
+def state_observation(
+    qpos: np.ndarray, qvel: np.ndarray, skip: int, out: np.ndarray, qvel_clip: float | None = None
+) -> np.ndarray:
+    """Gymnasium's locomotion observation: qpos[:, skip:] then qvel (clipped to ±qvel_clip), written
+    to the first columns of out; returns out."""
+    nq = qpos.shape[1] - skip
+    state = out[:, : nq + qvel.shape[1]]
+    state[:, :nq] = qpos[:, skip:]
+    if qvel_clip is None:
+        state[:, nq:] = qvel
+    else:
+        np.clip(qvel, -qvel_clip, qvel_clip, out=state[:, nq:])
+    return out
+
+
+def in_open_range(values: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+    """lo < values < hi, elementwise (False for NaN)."""
+    lo, hi = bounds
+    return (lo < values) & (values < hi)
+
+
+def locomotion_reward(
+    config: Any,
+    x_velocity: np.ndarray,
+    actions: np.ndarray,
+    healthy: np.ndarray | None = None,
+    contact_cost: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Gymnasium's locomotion reward: (reward, terminated, reward terms).
+
+    reward = (forward_reward_weight * x_velocity [+ healthy_reward * healthy])
+    - (ctrl_cost_weight * sum(action**2) [+ contact_cost]), grouped as Gymnasium adds. With healthy,
+    terminated = ~healthy if config.terminate_when_unhealthy; never otherwise. The terms, in order:
+    reward_forward, reward_ctrl, [reward_contact,] [reward_survive].
+    """
+    forward = config.forward_reward_weight * x_velocity
+    ctrl_cost = control_cost(actions, config.ctrl_cost_weight)
+    terms = {"reward_forward": forward, "reward_ctrl": -ctrl_cost}
+    costs = ctrl_cost
+    if contact_cost is not None:
+        costs = ctrl_cost + contact_cost
+        terms["reward_contact"] = -contact_cost
+    if healthy is None:
+        return forward - costs, np.zeros(len(x_velocity), bool), terms
+    survive = healthy * config.healthy_reward
+    terms["reward_survive"] = survive
+    terminated = ~healthy if config.terminate_when_unhealthy else np.zeros(len(healthy), bool)
+    return (forward + survive) - costs, terminated, terms
+
+
+def xy_position_info(xy: np.ndarray) -> dict[str, np.ndarray]:
+    """x_position, y_position and distance_from_origin of (n, 2) positions, as Gymnasium's info."""
+    return {
+        "x_position": xy[:, 0].copy(),
+        "y_position": xy[:, 1].copy(),
+        # row by row, as Gymnasium: its 1-D norm is sqrt(dot), which rounds apart from a
+        # vectorized sum of squares (computed on demand only, so the loop costs little)
+        "distance_from_origin": np.array([np.linalg.norm(row, ord=2) for row in xy]),
+    }

@@ -1,0 +1,262 @@
+"""The pool: N simulations of one task, stepped in native threads, the engine's fast path.
+
+Pool API (`envs.make_pool(task_id, num_envs, threads=None, **task_kwargs)`)::
+
+    pool.obs_dim, pool.act_dim, pool.num_envs, pool.dt, pool.task_id
+    obs = pool.reset(seeds, ids=None)    # (n, obs_dim) float64; seeds (n,) ints, or None entries /
+                                         # seeds=None to continue each env's generator (Gymnasium's
+                                         # reset() without a seed); noise draws identical to Gymnasium
+    obs, reward, terminated = pool.step(actions, ids=None)
+                                         # actions (n, act_dim) float32/float64 for the simulations ids
+                                         # (sorted unique ints or a boolean mask; None = all); no
+                                         # autoreset, no truncation; the arrays are preallocated views
+                                         # that the next call overwrites
+    pool.info(ids=None)                  # dict of (n,) arrays: the task's extras (x_position,
+                                         # x_velocity, reward terms, ...) and the flags below,
+                                         # computed on demand only
+    pool.close()
+
+Flags in `info`: `nonfinite_action` (the last action had a NaN/inf: that simulation was not stepped,
+its episode ended with terminated=True and reward 0), `physics_warning` (MuJoCo reset the simulation
+during the last step because it diverged, as Gymnasium's env would too), `physics_error` (MuJoCo
+raised an error in that simulation: it kept its state and its episode ended). None of these touch the
+other simulations.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from .simulators import BatchSimulations, DataSimulations, Simulations, resolve_threads
+from .task import Frame, Task, task_class
+
+__all__ = ["Pool", "make_pool"]
+
+
+def _as_ids(ids: Any, num_envs: int) -> np.ndarray | None:
+    """None, or sorted unique int ids; accepts int sequences and boolean masks of shape (N,)."""
+    if ids is None:
+        return None
+    ids = np.asarray(ids)
+    if ids.dtype == bool:
+        if ids.shape != (num_envs,):
+            raise ValueError(f"ids as a boolean mask must have shape ({num_envs},), got {ids.shape}")
+        return None if ids.all() else np.flatnonzero(ids)
+    if ids.ndim != 1 or (ids.size and not np.issubdtype(ids.dtype, np.integer)):
+        raise ValueError(f"ids must be a 1-D array of ints or a boolean mask, got {ids.dtype} {ids.shape}")
+    ids = ids.astype(np.intp, copy=False)
+    if ids.size:
+        if ids[0] < 0 or ids[-1] >= num_envs or (ids.size > 1 and not (ids[1:] > ids[:-1]).all()):
+            raise ValueError(f"ids must be sorted, unique and in [0, {num_envs}), got {ids}")
+    return ids
+
+
+class Pool:
+    """N simulations of one task, stepped in native threads: the engine's fast path.
+
+    See the module docstring for the API. Results are those of Gymnasium's env with the same seeds
+    and actions, bit for bit.
+    """
+
+    def __init__(self, task: Task, num_envs: int, threads: int | None = None, variants=None):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        self.task = task
+        self.task_id = task.task_id
+        self.num_envs = n = int(num_envs)
+        self.threads = resolve_threads(threads, n)
+        if variants is None:
+            variants = np.arange(n)
+        variants = np.asarray(variants)
+        if variants.shape != (n,) or not np.issubdtype(variants.dtype, np.integer) or (variants < 0).any():
+            raise ValueError(f"variants must be {n} non-negative ints (one per simulation), got {variants!r}")
+        models = task.build_models(n, variants)
+        if len(models) not in (1, n):
+            raise ValueError(f"{type(task).__name__}.build_models returned {len(models)} models, need 1 or {n}")
+        self.models = tuple(models)
+        model = models[0]
+        if task.needs_rne_post_constraint:
+            self.sims: Simulations = DataSimulations(models, n, self.threads, rne_post_constraint=True)
+        else:
+            self.sims = BatchSimulations(models, n, self.threads)
+        for name in task.derived_fields:
+            self.sims.array(name)  # bind once, so that every call refreshes it
+        self._init_state = [task.initial_state(m) for m in models]
+        self.obs_dim = int(task.observation_size(model))
+        self.act_dim = int(model.nu)
+        self.dt = float(model.opt.timestep) * task.frame_skip
+        low, high = model.actuator_ctrlrange.T.astype(np.float32)
+        self.action_low, self.action_high = low, high
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._obs = np.zeros((n, self.obs_dim))
+        self._reward = np.zeros(n)
+        self._terminated = np.zeros(n, bool)
+        self._flags = {
+            "nonfinite_action": np.zeros(n, bool),
+            "physics_warning": np.zeros(n, bool),
+            "physics_error": np.zeros(n, bool),
+        }
+        self._extras: dict[str, np.ndarray] = {}
+        self._all = np.arange(n)
+        task.setup(self.sims)
+        self._closed = False
+
+    # ---- reset ----------------------------------------------------------------------------------
+
+    def reset(self, seeds: Any = None, ids: Any = None) -> np.ndarray:
+        """Start new episodes in the simulations ids; returns their (n, obs_dim) observations.
+
+        seeds: (n,) ints, one per simulation of the call, as Gymnasium's `env.reset(seed=s)`; a None
+        entry (or seeds=None) continues that env's generator, as `env.reset()` does.
+        """
+        ids = _as_ids(ids, self.num_envs)
+        sel = self._all if ids is None else ids
+        n = len(sel)
+        if seeds is None:
+            seeds = [None] * n
+        elif np.isscalar(seeds) or np.ndim(seeds) != 1 or len(seeds) != n:
+            raise ValueError(f"seeds must be a sequence of {n} ints (one per simulation reset), got {seeds!r}")
+        if n == 0:
+            return self._obs[:0]
+        self.sims.reset(ids)
+        qpos, qvel = self.sims.qpos, self.sims.qvel
+        nmodels = len(self.models)
+        seeded = []
+        for i, seed in zip(sel.tolist(), seeds):
+            if seed is not None:
+                seeded.append(i)
+                if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                    raise ValueError(f"seeds must be non-negative ints or None, got {seed!r}")
+                self._rngs[i] = seeding.np_random(int(seed))[0]
+            elif self._rngs[i] is None:
+                self._rngs[i] = seeding.np_random()[0]  # fresh entropy, as Gymnasium's lazy np_random
+            k = i % nmodels
+            q, v = self.task.reset_state(self._rngs[i], self.models[k], *self._init_state[k])
+            qpos[i] = q
+            qvel[i] = v
+        failed = self.sims.forward(ids)
+        for flag in self._flags.values():
+            flag[sel] = False
+        if len(failed):
+            self._flags["physics_error"][failed] = True
+        for extra in self._extras.values():
+            extra[sel] = 0
+        self.task.on_reset(sel)
+        if seeded:
+            self.task.on_seed(np.array(seeded, np.intp))
+        out = self._obs[:n]
+        self.task._get_obs(Frame(self.sims, ids), out)
+        return out
+
+    # ---- step -----------------------------------------------------------------------------------
+
+    def _check_actions(self, actions: Any, n: int) -> np.ndarray:
+        actions = np.asarray(actions)
+        if actions.shape != (n, self.act_dim):
+            raise ValueError(f"actions must have shape ({n}, {self.act_dim}) for {n} simulations, got {actions.shape}")
+        if actions.dtype.kind not in "fiu":
+            raise ValueError(f"actions must be real numbers (float32 or float64), got dtype {actions.dtype}")
+        if actions.dtype.kind != "f":
+            actions = actions.astype(np.float64)
+        return actions
+
+    def step(self, actions: Any, ids: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance the simulations ids by one control step; (obs, reward, terminated), (n, ...)."""
+        ids = _as_ids(ids, self.num_envs)
+        n = self.num_envs if ids is None else len(ids)
+        actions = self._check_actions(actions, n)
+        obs, reward, terminated = self._obs[:n], self._reward[:n], self._terminated[:n]
+        if n == 0:
+            return obs, reward, terminated
+        finite = np.isfinite(actions).all(axis=1)
+        if finite.all():
+            self._step(actions, ids, obs, reward, terminated)
+            return obs, reward, terminated
+        # a non-finite action ends that episode without touching its simulation or the others
+        sel = self._all if ids is None else ids
+        good = np.flatnonzero(finite)
+        if len(good):
+            self._step(actions[good], sel[good], obs[: len(good)], reward[: len(good)], terminated[: len(good)])
+            good_obs, good_reward, good_term = (
+                obs[: len(good)].copy(),
+                reward[: len(good)].copy(),
+                terminated[: len(good)].copy(),
+            )
+        bad = np.flatnonzero(~finite)
+        self._flags["nonfinite_action"][sel[bad]] = True
+        self.task._get_obs(Frame(self.sims, sel[bad]), obs[bad])
+        reward[bad] = 0.0
+        terminated[bad] = True
+        if len(good):
+            obs[good], reward[good], terminated[good] = good_obs, good_reward, good_term
+        return obs, reward, terminated
+
+    def _step(self, actions, ids, obs, reward, terminated) -> None:
+        task, sims = self.task, self.sims
+        before = task.before_step(Frame(sims, ids))
+        time_before = sims.time.copy() if ids is None else sims.time[ids]
+        warnings_before = sims.warning_counts()
+        failed = task.apply_actions(sims, actions, ids)
+        frame = Frame(sims, ids)
+        task._get_obs(frame, obs)
+        step_reward, step_terminated, extras = task._get_reward(frame, before, actions)
+        reward[...] = step_reward
+        terminated[...] = step_terminated
+        # MuJoCo resets a diverging simulation's data (mj_checkPos/Vel/Acc), so its clock restarts;
+        # its warning counters rise too, but only the first time (they stay at 1 until a reset)
+        sel = self._all if ids is None else ids
+        unstable = frame.time - time_before < self.dt - 0.5 * sims.timestep
+        if warnings_before is not None:
+            unstable |= (sims.warning_counts() > warnings_before)[sel]
+        self._flags["physics_warning"][sel] = unstable
+        if len(failed):
+            self._flags["physics_error"][failed] = True
+            terminated[np.searchsorted(sel, failed)] = True
+        for key, value in extras.items():
+            buf = self._extras.get(key)
+            if buf is None:
+                buf = self._extras[key] = np.zeros(self.num_envs, np.asarray(value).dtype)
+            if ids is None:
+                buf[...] = value
+            else:
+                buf[ids] = value
+
+    @property
+    def step_info_keys(self) -> tuple[str, ...]:
+        """The info keys that describe the last step (x_velocity, reward terms), not the state."""
+        return tuple(self._extras)
+
+    # ---- info -----------------------------------------------------------------------------------
+
+    def info(self, ids: Any = None) -> dict[str, np.ndarray]:
+        """Per-env extras: the task's (x_position, x_velocity, reward terms, ...) and the flags."""
+        ids = _as_ids(ids, self.num_envs)
+        out = dict(self.task.info(Frame(self.sims, ids)))
+        for key, buf in self._extras.items():
+            out[key] = buf.copy() if ids is None else buf[ids]
+        for key, flag in self._flags.items():
+            out[key] = flag.copy() if ids is None else flag[ids]
+        return out
+
+    def close(self) -> None:
+        if not self._closed:
+            self.sims.close()
+            self._closed = True
+
+    def __enter__(self) -> Pool:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"Pool({self.task_id!r}, num_envs={self.num_envs}, threads={self.threads})"
+
+
+def make_pool(task_id: str, num_envs: int, threads: int | None = None, variants=None, **task_kwargs: Any) -> Pool:
+    """A `Pool` of num_envs simulations of the registered task task_id (see the module docstring);
+    variants: each simulation's variant index (`Task.build_models`), default 0..num_envs-1."""
+    return Pool(task_class(task_id)(**task_kwargs), num_envs, threads, variants)

@@ -1,0 +1,243 @@
+"""Simulator backends: what runs N MuJoCo simulations of one task, and MuJoCo's process settings.
+
+Backends: `mujoco.batch.Batch` (native threads; bit-identical to one MjData per simulation) unless a
+task needs `mj_rnePostConstraint` after the step (Ant's contact forces), which the batch cannot run;
+then one MjData per simulation, stepped by `threads` Python threads, one contiguous chunk of
+simulations per thread (mj_step releases the GIL). Tasks see either through the `Simulations`
+interface.
+
+Hygiene: importing this module turns off MuJoCo's MUJOCO_LOG.TXT (MjLogConfig.logto_file, a
+process-wide setting); warnings still reach the console once per simulation, as MuJoCo prints them.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+
+import mujoco
+import mujoco.batch  # a submodule: not imported by `import mujoco`
+import numpy as np
+
+__all__ = ["BatchSimulations", "DataSimulations", "Simulations", "resolve_threads", "silence_mujoco_log_file"]
+
+
+def silence_mujoco_log_file() -> None:
+    """Stop MuJoCo from appending warnings to MUJOCO_LOG.TXT in the working directory.
+
+    MuJoCo's default warning handler prints to the console and also writes the file; MuJoCo 4's
+    MjLogConfig turns the file off without replacing the handler (a Python handler would have to
+    take the GIL inside the batch's native threads).
+    """
+    config = mujoco.MjLogConfig.get()
+    if config.logto_file:
+        config.logto_file = False
+        config.set()
+
+
+silence_mujoco_log_file()
+
+
+def resolve_threads(threads: int | None, num_envs: int) -> int:
+    if threads is None:
+        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be a positive int or None (all CPUs), got {threads!r}")
+    return int(max(1, min(threads, num_envs)))
+
+
+class Simulations:
+    """What tasks see of the N simulations (see the module docstring)."""
+
+    num_envs: int
+    models: tuple[mujoco.MjModel, ...]
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    time: np.ndarray
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.models[0]
+
+    @property
+    def timestep(self) -> float:
+        return float(self.models[0].opt.timestep)
+
+    def array(self, name: str) -> np.ndarray:
+        raise NotImplementedError
+
+    def reset(self, ids: np.ndarray | None) -> None:
+        """mj_resetData, without mj_forward: the caller writes the state, then calls forward()."""
+        raise NotImplementedError
+
+    def forward(self, ids: np.ndarray | None) -> np.ndarray:
+        """mj_forward; returns the ids of the simulations in which MuJoCo raised (int array)."""
+        raise NotImplementedError
+
+    def step(self, ids: np.ndarray | None, nstep: int) -> np.ndarray:
+        """nstep mj_steps; returns the ids of the simulations in which MuJoCo raised."""
+        raise NotImplementedError
+
+    def warning_counts(self) -> np.ndarray | None:
+        """(N,) total of MuJoCo's warning counters per simulation, or None if not tracked."""
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+_NO_IDS = np.zeros(0, np.intp)
+
+
+class BatchSimulations(Simulations):
+    """`mujoco.batch.Batch`: state rows stepped in native threads."""
+
+    def __init__(self, models: Sequence[mujoco.MjModel], num_envs: int, threads: int):
+        self.num_envs = num_envs
+        self.models = tuple(models)
+        self._batch = mujoco.batch.Batch(self.models[0], num_envs, threads)
+        if len(self.models) > 1:
+            self._batch.set_models(list(self.models))
+        self.qpos = self._batch.bind("qpos")
+        self.qvel = self._batch.bind("qvel")
+        self.ctrl = self._batch.bind("ctrl")
+        self.time = self._batch.bind("time")
+
+    def array(self, name: str) -> np.ndarray:
+        return self._batch.bind(name)
+
+    def _call(self, fn: Callable[[], None]) -> np.ndarray:
+        try:
+            fn()
+        except mujoco.batch.SimulationError as error:  # the other simulations ran to completion
+            return np.asarray(error.ids, np.intp)
+        return _NO_IDS
+
+    def reset(self, ids):
+        self._call(lambda: self._batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE))
+
+    def forward(self, ids):
+        return self._call(lambda: self._batch.forward(ids))
+
+    def step(self, ids, nstep):
+        return self._call(lambda: self._batch.step(ids, nstep=nstep))
+
+    def warning_counts(self):
+        return self._batch.warning[:, :, 1].sum(axis=1)
+
+
+class DataSimulations(Simulations):
+    """One MjData per simulation, stepped by a few Python threads, one chunk of sims each.
+
+    Used when the task needs mj_rnePostConstraint after the step, which Batch cannot run. The
+    (N, ...) arrays mirror the MjData fields: state rows are pushed into each MjData before a call
+    and everything bound is pulled back after it, inside the worker threads.
+    """
+
+    _STATE = ("qpos", "qvel", "ctrl")
+
+    def __init__(
+        self,
+        models: Sequence[mujoco.MjModel],
+        num_envs: int,
+        threads: int,
+        rne_post_constraint: bool,
+    ):
+        self.num_envs = num_envs
+        self.models = tuple(models)
+        self._sim_models = [self.models[i % len(self.models)] for i in range(num_envs)]
+        self._datas = [mujoco.MjData(m) for m in self._sim_models]
+        self._rne_post = rne_post_constraint
+        self._threads = threads
+        self._executor = ThreadPoolExecutor(threads - 1) if threads > 1 else None
+        self._arrays: dict[str, np.ndarray] = {}
+        # cached per-simulation views of MjData memory, so a copy costs no attribute lookup
+        self._views: dict[str, list[np.ndarray]] = {}
+        self._failed = np.zeros(num_envs, bool)
+        for name in self._STATE:
+            self._bind(name)
+        self.qpos, self.qvel, self.ctrl = (self._arrays[n] for n in self._STATE)
+        self.time = np.zeros(num_envs)
+
+    def _bind(self, name: str) -> np.ndarray:
+        if name not in self._arrays:
+            views = [np.asarray(getattr(d, name)) for d in self._datas]
+            self._views[name] = views
+            self._arrays[name] = np.stack(views)  # current values
+        return self._arrays[name]
+
+    def array(self, name: str) -> np.ndarray:
+        if name in ("qpos", "qvel", "ctrl"):
+            return self._arrays[name]
+        if name == "time":
+            return self.time
+        out = self._bind(name)
+        view = out.view()
+        view.flags.writeable = False  # an output: a write would be lost at the next call
+        return view
+
+    def _run(self, ids: np.ndarray | None, work: Callable[[int], None]) -> np.ndarray:
+        sims = np.arange(self.num_envs) if ids is None else ids
+        self._failed[sims] = False
+        chunks = [c for c in np.array_split(sims, self._threads) if len(c)]
+
+        def run_chunk(chunk: np.ndarray) -> None:
+            for i in chunk.tolist():
+                try:
+                    work(i)
+                except mujoco.FatalError:
+                    self._failed[i] = True
+
+        futures = [self._executor.submit(run_chunk, c) for c in chunks[1:]] if self._executor else []
+        if not self._executor:
+            for c in chunks[1:]:
+                run_chunk(c)
+        if chunks:
+            run_chunk(chunks[0])  # the caller's thread takes a chunk too: one wake-up fewer
+        for f in futures:
+            f.result()
+        return sims[self._failed[sims]]
+
+    def _push(self, i: int, names: Sequence[str]) -> None:
+        for name in names:
+            self._views[name][i][...] = self._arrays[name][i]
+        self._datas[i].time = self.time[i]
+
+    def _pull(self, i: int) -> None:
+        for name, views in self._views.items():
+            self._arrays[name][i] = views[i]
+        self.time[i] = self._datas[i].time
+
+    def reset(self, ids):
+        def work(i):
+            mujoco.mj_resetData(self._sim_models[i], self._datas[i])
+            self._pull(i)
+
+        self._run(ids, work)
+
+    def forward(self, ids):
+        def work(i):
+            self._push(i, self._STATE)
+            mujoco.mj_forward(self._sim_models[i], self._datas[i])
+            self._pull(i)
+
+        return self._run(ids, work)
+
+    def step(self, ids, nstep):
+        def work(i):
+            model, data = self._sim_models[i], self._datas[i]
+            self._push(i, self._STATE)
+            mujoco.mj_step(model, data, nstep)
+            if self._rne_post:
+                # as Gymnasium's MujocoEnv: cfrc_ext & co. of the state before the last substep
+                mujoco.mj_rnePostConstraint(model, data)
+            self._pull(i)
+
+        return self._run(ids, work)
+
+    def close(self):
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
