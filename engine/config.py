@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import configs as _presets  # noqa: E402  (the package whose data the presets are)
 from engine._toml import tomllib
 from engine.rollout import TRAINING_EPISODE_MODES
-
-import configs as _presets  # noqa: E402  (the package whose data the presets are)
 
 #: The presets folder (configs/ of a checkout, or the installed `configs` package).
 CONFIG_DIR = Path(_presets.__file__).resolve().parent

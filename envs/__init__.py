@@ -23,7 +23,10 @@ from . import (  # noqa: F401  (each task module registers its task)
 )
 from .pool import Pool, make_pool
 from .task import TASKS, Task, register_task, task_class
-from .wrappers import SingleEnv, VectorEnv, make_vec, register_gymnasium
+from .wrappers import SingleEnv, VectorEnv, attach_vector_entry_points, make_vec, register_gymnasium
+
+# gymnasium.make_vec("HalfCheetah-v5", n, vectorization_mode="vector_entry_point") builds our pool
+attach_vector_entry_points(task for task in TASKS if not task.startswith("han/"))
 
 __all__ = [
     "TASKS",

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -15,7 +16,7 @@ from gymnasium.vector.utils import batch_space
 from .pool import Pool, make_pool
 from .task import task_class
 
-__all__ = ["SingleEnv", "VectorEnv", "make_vec", "register_gymnasium"]
+__all__ = ["SingleEnv", "VectorEnv", "attach_vector_entry_points", "make_vec", "register_gymnasium", "vector_env"]
 
 
 class VectorEnv(gymnasium.vector.VectorEnv):
@@ -147,20 +148,47 @@ def make_vec(
     return VectorEnv(make_pool(task_id, num_envs, threads, **task_kwargs), max_episode_steps)
 
 
+def vector_env(num_envs: int, task_id: str, max_episode_steps: int | None = None, **task_kwargs: Any) -> VectorEnv:
+    """The `vector_entry_point` of the registered tasks: `gymnasium.make_vec(id, n,
+    vectorization_mode="vector_entry_point")` builds our batched `VectorEnv`."""
+    task_kwargs.pop("render_mode", None)  # the batched env draws nothing
+    return make_vec(task_id, num_envs, max_episode_steps=max_episode_steps, **task_kwargs)
+
+
 class SingleEnv(gymnasium.Env):
     """A `gymnasium.Env` over one simulation of a task, for `gymnasium.register`.
 
     `gymnasium.register("han/X-v0", entry_point=SingleEnv, kwargs={"task_id": "han/X-v0"},
     max_episode_steps=1000)` makes `gymnasium.make("han/X-v0", **task_kwargs)` work; TimeLimit comes
-    from the registration, as for Gymnasium's own envs.
+    from the registration, as for Gymnasium's own envs. `render_mode="rgb_array"` draws frames with
+    MuJoCo's offscreen renderer (EGL or OSMesa, as MUJOCO_GL says), so `RecordVideo` works.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
-    def __init__(self, task_id: str, **task_kwargs: Any):
+    def __init__(
+        self, task_id: str, render_mode: str | None = None, width: int = 480, height: int = 320, **task_kwargs: Any
+    ):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array'; got {render_mode!r}")
         self.pool = make_pool(task_id, 1, threads=1, **task_kwargs)
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.pool.obs_dim,), np.float64)
         self.action_space = spaces.Box(self.pool.action_low, self.pool.action_high, dtype=np.float32)
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.pool.dt))}
+        self._frame_size = (int(width), int(height))
+        self._renderer = None
+
+    def render(self):
+        """The current frame as an (height, width, 3) uint8 array (render_mode "rgb_array")."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            from .rendering import FrameRenderer
+
+            self._renderer = FrameRenderer(self.pool.models[0], *self._frame_size)
+        sims = self.pool.sims
+        return self._renderer.frame(sims.qpos[0], sims.qvel[0])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -178,6 +206,9 @@ class SingleEnv(gymnasium.Env):
         return obs[0].copy(), float(reward[0]), bool(terminated[0]), False, info
 
     def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
         self.pool.close()
 
 
@@ -188,6 +219,16 @@ def register_gymnasium(task_id: str, max_episode_steps: int | None = None) -> No
         gymnasium.register(
             id=task_id,
             entry_point=SingleEnv,
+            vector_entry_point=vector_env,
             kwargs={"task_id": task_id},
             max_episode_steps=max_episode_steps or cls.max_episode_steps,
         )
+
+
+def attach_vector_entry_points(task_ids) -> None:
+    """Give Gymnasium's own registrations of the v5 tasks we implement our batched VectorEnv as their
+    `vector_entry_point` (bit-identical to its sync vectorization); their single envs stay Gymnasium's."""
+    for task_id in task_ids:
+        spec = gymnasium.registry.get(task_id)
+        if spec is not None and spec.vector_entry_point is None:
+            spec.vector_entry_point = functools.partial(vector_env, task_id=task_id)

@@ -21,29 +21,6 @@ import numpy as np
 GL_FAILURE = 3
 
 
-def _renderer(model, width: int, height: int):
-    import mujoco
-
-    model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
-    model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
-    return mujoco.Renderer(model, height=height, width=width)
-
-
-def _camera(model):
-    import mujoco
-
-    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track")
-    if cam >= 0:
-        return cam
-    free = mujoco.MjvCamera()
-    free.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    free.trackbodyid = 1
-    free.distance = 3.0
-    free.elevation = -15.0
-    free.azimuth = 90.0
-    return free
-
-
 def write_frames(frames, out: Path, fps: float) -> None:
     """Encode the frames as a GIF (or an MP4 through imageio-ffmpeg) and write `out` atomically."""
     from engine.files import atomic_write_bytes
@@ -66,16 +43,14 @@ def write_frames(frames, out: Path, fps: float) -> None:
 
 
 def main(spec: dict) -> int:
-    import mujoco
-
     import envs  # noqa: F401  (registers the tasks)
     from envs import task_class
+    from envs.rendering import FrameRenderer
 
     task = task_class(spec["task_id"])(**spec["task_kwargs"])
     model = task.build_models(1, np.zeros(1, int))[0]
-    data = mujoco.MjData(model)
     try:
-        renderer = _renderer(model, spec["width"], spec["height"])
+        renderer = FrameRenderer(model, spec["width"], spec["height"])
     except Exception as error:  # no GL context on this backend
         print(f"{type(error).__name__}: {error}".splitlines()[0], file=sys.stderr)
         return GL_FAILURE
@@ -85,15 +60,11 @@ def main(spec: dict) -> int:
         return 0  # the parent gave up
     job = json.loads(line)
     qpos = np.load(job["job"])["qpos"]
-    camera = _camera(model)
     frames = []
     for q in qpos:
         if not np.isfinite(q).all():
             break
-        data.qpos[:] = q
-        mujoco.mj_forward(model, data)
-        renderer.update_scene(data, camera=camera)
-        frames.append(renderer.render().copy())
+        frames.append(renderer.frame(q))
     renderer.close()
     if not frames:
         print("no finite frames to render", file=sys.stderr)
