@@ -111,6 +111,11 @@ class EvolveConfig:
     """Normalized observations are clipped to [-obs_clip, obs_clip] (0: no clipping)."""
     condition: str = ""
     """Name of the preset this config came from (A-E, static, static-bias, gru), for the record."""
+    eval_every: int = 0
+    """Every this many generations the best genome so far is evaluated on eval_rollouts held-out
+    seeds, logged beside the training fitness (0: never)."""
+    eval_rollouts: int = 10
+    """Rollouts of those evaluations (environment and W0 seeds training never uses)."""
 
 
 INIT_WEIGHT_MODES = ("per-rollout", "per-slot")
@@ -321,6 +326,8 @@ def validate(config: EvolveConfig) -> EvolveConfig:
     _check_min("seed", config.seed, 0)
     _check_min("threads", config.threads, 0)
     _check_min("obs_clip", config.obs_clip, 0.0)
+    _check_min("eval_every", config.eval_every, 0)
+    _check_min("eval_rollouts", config.eval_rollouts, 1)
     _check_choice("init_weights", config.init_weights, INIT_WEIGHT_MODES)
     if config.condition:
         _check_choice("condition", config.condition, conditions())

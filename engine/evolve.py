@@ -44,19 +44,25 @@ def _finite_stats(fitness: np.ndarray) -> dict:
     }
 
 
+def check_run_folder(out: Path, resume: bool) -> None:
+    """RunFolderError if `out` cannot take a new run (it holds one) or cannot be resumed (it holds none)."""
+    config_path = Path(out) / "config.json"
+    if resume and not config_path.exists():
+        raise RunFolderError(f"--resume: {out} is not a run folder (no config.json)")
+    if not resume and config_path.exists():
+        raise RunFolderError(f"--out {out} already holds a run; pass --resume to continue it or choose another --out")
+
+
 def prepare_run_dir(out: Path, config: cfg.EvolveConfig, resume: bool) -> cfg.EvolveConfig:
     """Create the folder (or check it for --resume) and return the config the run will use."""
     out = Path(out)
     config_path = out / "config.json"
+    check_run_folder(out, resume)
     if resume:
-        if not config_path.exists():
-            raise RunFolderError(f"--resume: {out} is not a run folder (no config.json)")
         stored = runs.read_config(out)
         # Only the length of a run may change on resume (longer or shorter; a run already past
         # the new length just finishes); everything else is the stored config.
         return dataclasses.replace(stored, generations=config.generations)
-    if config_path.exists():
-        raise RunFolderError(f"--out {out} already holds a run; pass --resume to continue it or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     write_json(config_path, runs.config_json(config, provenance(config.threads)))
     return config
@@ -150,6 +156,8 @@ def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
             "env_steps_per_s": round(result.env_steps / max(wall, 1e-9), 1),
             "eta_s": round(wall_total / (generation + 1) * remaining, 1),
         }
+        if config.eval_every and (generation + 1) % config.eval_every == 0 and best_genome is not None:
+            row.update(held_out_evaluation(config, best_genome, obs_norm))
         log.append(row)
         runs.write_log(out, log)
         _save_latest(
@@ -181,6 +189,35 @@ def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
     summary["provenance"] = provenance(config.threads)
     write_json(out / "summary.json", summary)
     return summary
+
+
+#: First environment seed of the held-out evaluations: training's seeds are 32-bit SeedSequence words,
+#: so seeds from 2**32 on are never one of them.
+HELD_OUT_SEED = 2**32
+
+
+def held_out_evaluation(config: cfg.EvolveConfig, genome: np.ndarray, obs_norm: RunningNorm) -> dict:
+    """The genome's mean and std return over config.eval_rollouts fresh rollouts (deployment: the
+    run's task, steps, episode mode and frozen observation statistics)."""
+    from engine.deploy import deploy
+
+    seeds = HELD_OUT_SEED + np.arange(config.eval_rollouts)
+    traj = deploy(
+        config.task.id,
+        config.task.kwargs,
+        config.policy,
+        genome,
+        obs_norm.copy() if config.obs_norm else None,
+        config.task.steps,
+        seeds,
+        action_clip=config.task.action_clip,
+        record=("rewards",),
+        obs_clip=config.obs_clip or None,
+        episode=config.task.episode,
+        threads=1,
+    )
+    returns = traj.returns()
+    return {"eval_return_mean": float(returns.mean()), "eval_return_std": float(returns.std())}
 
 
 def _save_latest(

@@ -39,6 +39,8 @@ def _progress_printer(quiet: bool, prefix: str = ""):
             for key in ("best_fitness", "mean_fitness", "best_so_far")
         )
         diverged = f"  diverged {row['diverged']}" if row["diverged"] else ""
+        if "eval_return_mean" in row:
+            diverged += f"  held-out {row['eval_return_mean']:.2f}"
         click.echo(
             f"{prefix}gen {progress.generation:4d}/{progress.generations}  best {best}  mean {mean}  "
             f"best so far {so_far}  {row['env_steps_per_s']:9.0f} env-steps/s  "
@@ -91,6 +93,17 @@ def _ray_shards(config, backend, config_file, assignments):
     return cfg.validate(cfg.merge(config, {"backend": {"shards": shards}}))
 
 
+def _loggers(tensorboard, wandb, mlflow):
+    from engine.loggers import Loggers, MLflowLogger, TensorBoardLogger, WandbLogger
+
+    chosen = [
+        TensorBoardLogger(tensorboard) if tensorboard else None,
+        WandbLogger(wandb) if wandb else None,
+        MLflowLogger(mlflow) if mlflow else None,
+    ]
+    return Loggers([logger for logger in chosen if logger is not None])
+
+
 def _network(config) -> str:
     """'hebbian 17-16-6, 1840 parameters': the policy the run evolves (a one-simulation pool gives the
     task's observation and action sizes)."""
@@ -107,18 +120,20 @@ def _network(config) -> str:
 
 
 def register(cli: click.Group) -> None:
+    preset = "[default: the task preset's, else configs/default.toml's]"
+
     @cli.command()
-    @click.option("--task", help="Task id, e.g. Swimmer-v5, HalfCheetah-v5, han/Go1Walk-v0.")
-    @click.option("--condition", help="Preset: A-E, static, static-bias, gru.")
-    @click.option("--strategy", help="simple-es, openai-es, cma-es or package.module:ClassName.")
-    @click.option("--generations", type=int)
-    @click.option("--population", type=int)
-    @click.option("--repeats", type=int)
-    @click.option("--steps", type=int, help="Environment steps per episode.")
-    @click.option("--seed", type=int)
-    @click.option("--threads", type=int, help="Threads for physics and kernels (0: all cores).")
+    @click.option("--task", help="Task id, e.g. Swimmer-v5, HalfCheetah-v5, han/Go1Walk-v0 [default: Swimmer-v5].")
+    @click.option("--condition", help="Preset: A-E, E20, static, static-bias, gru (configs/conditions/).")
+    @click.option("--strategy", help=f"simple-es, openai-es, cma-es or package.module:ClassName {preset}.")
+    @click.option("--generations", type=int, help=f"Generations to run {preset}.")
+    @click.option("--population", type=int, help=f"Genomes per generation {preset}.")
+    @click.option("--repeats", type=int, help=f"Rollouts per genome; fitness is their mean {preset}.")
+    @click.option("--steps", type=int, help=f"Environment steps per rollout {preset}.")
+    @click.option("--seed", type=int, help="Run seed: every random number of the run derives from it [default: 0].")
+    @click.option("--threads", type=int, help="Threads for physics and kernels, 0: all cores [default: 0].")
     @click.option(
-        "--out", type=click.Path(file_okay=False), help="Run folder (default runs/<task>-<condition>-s<seed>)."
+        "--out", type=click.Path(file_okay=False), help="Run folder [default: runs/<task>-<condition>-s<seed>]."
     )
     @click.option("--config", "config_file", type=click.Path(dir_okay=False), help="A TOML config file.")
     @click.option(
@@ -129,10 +144,28 @@ def register(cli: click.Group) -> None:
         help="Override any config key, e.g. --set policy.window=10 (repeatable).",
     )
     @click.option("--resume", is_flag=True, help="Continue the run in --out from its latest checkpoint.")
+    @click.option(
+        "--eval-every",
+        type=int,
+        help="Every N generations evaluate the best genome so far on held-out seeds, logged beside the "
+        "training fitness [default: 0, never].",
+    )
+    @click.option("--eval-rollouts", type=int, help="Rollouts of each held-out evaluation [default: 10].")
+    @click.option(
+        "--tensorboard",
+        metavar="DIR",
+        help='Also log to TensorBoard event files in DIR (pip install -e ".[tensorboard]").',
+    )
+    @click.option(
+        "--wandb", metavar="PROJECT", help="Also log to a Weights & Biases run in PROJECT (pip install wandb)."
+    )
+    @click.option(
+        "--mlflow", metavar="EXPERIMENT", help="Also log to an MLflow run in EXPERIMENT (pip install mlflow)."
+    )
     @click.option("--grid", is_flag=True, help="Run the paper's grid: window x f_hebb x seeds.")
-    @click.option("--grid-windows", default="1,2,4,10,20", show_default=True)
-    @click.option("--grid-hz", default="1,5,10,20", show_default=True)
-    @click.option("--grid-seeds", default="0", show_default=True)
+    @click.option("--grid-windows", default="1,2,4,10,20", show_default=True, help="Windows M of the grid.")
+    @click.option("--grid-hz", default="1,5,10,20", show_default=True, help="Hebbian frequencies (Hz) of the grid.")
+    @click.option("--grid-seeds", default="0", show_default=True, help="Seeds of every grid cell.")
     @click.option("--quiet", is_flag=True, help="No per-generation progress lines.")
     @click.option(
         "--backend",
@@ -145,13 +178,13 @@ def register(cli: click.Group) -> None:
     @click.option(
         "--ray-address",
         metavar="auto|HOST:PORT",
-        help="Ray cluster: auto (the one this machine joined with `ray start`) or the head's HOST:PORT; "
-        "default: a private Ray instance on this machine.",
+        help="Ray cluster: auto (the one this machine joined with `ray start`) or the head's HOST:PORT "
+        "[default: a private Ray instance on this machine].",
     )
     @click.option(
         "--workers",
         type=int,
-        help="Ray actors (default: the cluster's CPUs / threads per worker); each uses --threads threads (1 when 0).",
+        help="Ray actors, each with --threads threads (1 when 0) [default: the cluster's CPUs / threads per worker].",
     )
     def evolve(
         task,
@@ -167,6 +200,11 @@ def register(cli: click.Group) -> None:
         config_file,
         assignments,
         resume,
+        eval_every,
+        eval_rollouts,
+        tensorboard,
+        wandb,
+        mlflow,
         grid,
         grid_windows,
         grid_hz,
@@ -179,10 +217,14 @@ def register(cli: click.Group) -> None:
         """Evolve a population of controllers (with no options: the built-in default, Swimmer HAN E)."""
         from engine import config as cfg
         from engine import runs
-        from engine.evolve import RunFolderError
+        from engine.evolve import RunFolderError, check_run_folder
         from engine.evolve import evolve as run_evolution
+        from engine.loggers import LoggerError
 
         options = _options_layer(task, condition, strategy, generations, population, repeats, steps, seed, threads)
+        for key, value in (("eval_every", eval_every), ("eval_rollouts", eval_rollouts)):
+            if value is not None:
+                options[key] = value
         if grid and task is None and config_file is None:
             task = "HalfCheetah-v5"
         if task is None and condition is None and config_file is None and not resume:
@@ -219,6 +261,14 @@ def register(cli: click.Group) -> None:
             click.echo(f"grid summary: {out / 'grid.md'}")
             return
         out = Path(out or f"runs/{config.task.id.split('/')[-1]}-{config.condition or 'custom'}-s{config.seed}")
+        try:  # everything that can refuse the run, before anything is printed or written
+            check_run_folder(out, resume)
+            loggers = _loggers(tensorboard, wandb, mlflow)
+            loggers.start(config, out)
+        except (RunFolderError, LoggerError) as error:
+            if backend is not None:
+                backend.close()
+            fail(str(error))
         if not quiet:
             click.echo(
                 f"run folder {out}: {config.task.id}, condition {config.condition or 'custom'}, {_network(config)}, "
@@ -237,7 +287,13 @@ def register(cli: click.Group) -> None:
 
         started = time.perf_counter()
         try:
-            summary = run_evolution(config, out, resume=resume, on_generation=_progress_printer(quiet), backend=backend)
+            printer = _progress_printer(quiet)
+
+            def on_generation(progress):
+                printer(progress)
+                loggers.log(progress.generation, progress.row)
+
+            summary = run_evolution(config, out, resume=resume, on_generation=on_generation, backend=backend)
         except (RunFolderError, cfg.ConfigError) as error:
             fail(str(error))
         except BackendError as error:
@@ -245,6 +301,7 @@ def register(cli: click.Group) -> None:
             hint = f"; continue with: python run.py evolve --out {out} --resume --backend {backend_name}{again}"
             fail(f"{error}{hint if runs.checkpoint_exists(out / runs.LATEST) else ''}", code=1)
         finally:
+            loggers.close()
             if backend is not None:
                 backend.close()
         if not quiet:
