@@ -6,14 +6,13 @@ Bad input raises `AnalysisError` with a one-line message (the command line turns
 from __future__ import annotations
 
 import dataclasses
-import math
-import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from engine import deploy as dep
+from engine.units import QuantityError, parse_quantities, parse_quantity
 
 from .dynamics import convergence_verdict, total_plasticity
 
@@ -96,47 +95,26 @@ def out_dir(out, run, default: str) -> Path:
     return folder
 
 
-_MASS = re.compile(r"^\s*([0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\s*(kg)?\s*$", re.IGNORECASE)
+def _quantity(parse, *args, **kwargs):
+    try:
+        return parse(*args, **kwargs)
+    except QuantityError as error:
+        raise AnalysisError(str(error)) from None
 
 
 def parse_mass(text) -> float:
-    """'50kg', '50 kg', '50' (or a number) -> 50.0; anything else, or a mass <= 0, raises AnalysisError."""
-    if isinstance(text, (int, float)) and not isinstance(text, bool):
-        value = float(text)
-    else:
-        match = _MASS.match(str(text))
-        if not match:
-            raise AnalysisError(f"pendulum mass must look like 50kg, '50 kg' or 50; got {text!r}")
-        value = float(str(text).strip().lower().removesuffix("kg").strip())
-    if not (math.isfinite(value) and value > 0):
-        raise AnalysisError(f"pendulum mass must be a positive number of kg; got {text!r}")
-    return value
+    """'50kg', '50 kg', '500g', '50' (or a number) -> kg; anything else, or a mass <= 0: AnalysisError."""
+    return _quantity(parse_quantity, text, "mass", "--pendulum", positive=True)
 
 
 def parse_times(text) -> list[float]:
-    """'16.6s,33.3s' (or '16.6,33.3') -> [16.6, 33.3] seconds, strictly increasing and > 0."""
-    if isinstance(text, (list, tuple)):
-        parts = [str(p) for p in text]
-    else:
-        parts = [p for p in str(text).split(",")]
-    out = []
-    for part in parts:
-        p = part.strip().lower().removesuffix("s").strip()
-        try:
-            value = float(p)
-        except ValueError:
-            raise AnalysisError(f"times must look like 16.6s,33.3s; got {text!r}") from None
-        if not (math.isfinite(value) and value > 0):
-            raise AnalysisError(f"times must be positive seconds; got {text!r}")
-        out.append(value)
-    if not out or any(b <= a for a, b in zip(out[:-1], out[1:])):
-        raise AnalysisError(f"times must be increasing, e.g. 16.6s,33.3s; got {text!r}")
-    return out
+    """'16.6s,33.3s' (or '16.6,33.3', '500ms,1s') -> seconds, strictly increasing and > 0."""
+    return _quantity(parse_quantities, text, "time", "--at")
 
 
-def parse_seconds(text) -> float:
-    """'20', '20s' -> 20.0."""
-    return parse_times(text if not isinstance(text, (int, float)) else str(text))[0]
+def parse_seconds(text, name: str = "--seconds") -> float:
+    """'20', '20s', '500ms' -> seconds (> 0)."""
+    return _quantity(parse_quantity, text, "time", name, positive=True)
 
 
 def is_plastic(run) -> bool:

@@ -14,16 +14,32 @@ import click
 from engine.cli import fail, int_option
 
 
-def _seconds(ctx, param, value):
-    """Click callback: '20', '20s' -> 20.0 seconds (None stays None)."""
-    if value is None:
-        return None
-    from engine.analysis.inputs import AnalysisError, parse_seconds
+def _quantity(kind: str, **limits):
+    """A click callback parsing a quantity with units (engine.units): '20s', '500ms', '-500N', '50kg'."""
+
+    def parse(ctx, param, value):
+        if value is None:
+            return None
+        from engine.units import QuantityError, parse_quantity
+
+        try:
+            return parse_quantity(value, kind, param.opts[0], **limits)
+        except QuantityError as error:
+            fail(str(error))
+
+    return parse
+
+
+_seconds = _quantity("time", positive=True)
+
+
+def _times(ctx, param, value):
+    from engine.units import QuantityError, parse_quantities
 
     try:
-        return parse_seconds(value)
-    except AnalysisError as error:
-        fail(f"--{param.name.replace('_', '-')}: {error}")
+        return parse_quantities(value, "time", param.opts[0])
+    except QuantityError as error:
+        fail(str(error))
 
 
 def _run(command: str, *args, threads: int = 0, **options) -> dict:
@@ -118,11 +134,24 @@ def register(cli: click.Group) -> None:
         "mass",
         default=None,
         metavar="MASS",
+        callback=_quantity("mass", positive=True),
         help="Pendulum bob mass: 50kg, '50 kg' or 50 [default: 50kg unless only --force is given].",
     )
-    @click.option("--force", type=float, default=None, help="A one-step push of N newtons along x on the torso.")
-    @click.option("--push-at", default=None, callback=_seconds, help="Time of the push (s) [default: 38 % of the run].")
-    @click.option("--pendulum-x", type=float, default=None, help="x of the pendulum, m [default: the task's, 133 m].")
+    @click.option(
+        "--force", default=None, callback=_quantity("force"), help="A one-step push along x on the torso: -500N, 1.5kN."
+    )
+    @click.option(
+        "--push-at",
+        default=None,
+        callback=_quantity("time", nonnegative=True),
+        help="Time of the push: 19s, 19000ms [default: 38 % of the run].",
+    )
+    @click.option(
+        "--pendulum-x",
+        default=None,
+        callback=_quantity("length"),
+        help="x of the pendulum: 133m [default: the task's].",
+    )
     @_length("50", "Deployment length (s).")
     @_out("RUN_DIR/perturb")
     @_GENOME
@@ -132,7 +161,7 @@ def register(cli: click.Group) -> None:
     def perturb(run_dir, **options):
         """A HalfCheetah genome runs into a heavy pendulum (or gets a push): recovery and weight return."""
         if options["mass"] is None and options["force"] is None:
-            options["mass"] = "50kg"
+            options["mass"] = 50.0
         summary = _run("perturb", run_dir, **options)
         if summary.get("note"):
             click.echo(f"note: {summary['note']}", err=True)
@@ -142,7 +171,9 @@ def register(cli: click.Group) -> None:
 
     @cli.command()
     @_RUN_DIRS
-    @click.option("--at", "at", default="16.6s,33.3s", show_default=True, help="Switch times, comma-separated.")
+    @click.option(
+        "--at", "at", default="16.6s,33.3s", show_default=True, callback=_times, help="Switch times, comma-separated."
+    )
     @_length(None, "Deployment length (s) [default: last switch + the phase before it; 50 s for the default].")
     @click.option(
         "--init-range",
