@@ -29,6 +29,15 @@ def gru_genome_size(sizes) -> int:
     return 3 * H * n + 3 * H * H + 3 * H + m * H + m
 
 
+def dtype_name(dtype) -> str:
+    """ "float32" or "float64" from a name, a numpy type (np.float32) or a dtype; ValueError otherwise."""
+    try:
+        name = np.dtype(dtype).name if not isinstance(dtype, str) else dtype
+    except TypeError:
+        name = dtype
+    return check_choice("dtype", name, tuple(DTYPES))
+
+
 def check_choice(name: str, value, allowed: Sequence[str]) -> str:
     if value not in allowed:
         raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}; got {value!r}")

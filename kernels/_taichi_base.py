@@ -9,7 +9,7 @@ import taichi as ti
 from taichi.lang import impl as _ti_impl
 
 from . import _runtime
-from ._common import DTYPES, check_choice, check_positive_int
+from ._common import DTYPES, check_positive_int, dtype_name
 
 TI_DTYPES = {"float32": ti.f32, "float64": ti.f64}
 
@@ -252,7 +252,7 @@ class TaichiPolicy:
     def __init__(self, population: int, dtype: str, threads):
         _runtime.init()
         self.population = check_positive_int("population", population)
-        self.dtype_name = check_choice("dtype", dtype, tuple(DTYPES))
+        self.dtype_name = dtype_name(dtype)
         self.np_dtype = DTYPES[self.dtype_name]
         self.ti_dtype = TI_DTYPES[self.dtype_name]
         self.threads, self.adaptive_threads = self._resolve_threads(threads)

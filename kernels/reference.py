@@ -19,6 +19,7 @@ from ._common import (
     check_init_range,
     check_positive_int,
     check_sizes,
+    dtype_name,
     gru_genome_size,
     hebbian_genome_size,
     initial_weights,
@@ -49,7 +50,7 @@ class ReferenceHebbianMLP:
         self.update_every = check_positive_int("update_every", update_every)
         self.normalization = check_choice("normalization", normalization, NORMALIZATIONS)
         self.rule = check_choice("rule", rule, RULES)
-        self.dtype = DTYPES[check_choice("dtype", dtype, tuple(DTYPES))]
+        self.dtype = DTYPES[dtype_name(dtype)]
         self.clip = float(clip)
         self.eta = float(eta)
         self.layer_shapes = [(o, i) for i, o in zip(self.sizes[:-1], self.sizes[1:])]
@@ -139,7 +140,7 @@ class ReferenceStaticMLP:
         self.sizes = check_sizes(sizes)
         self.population = check_positive_int("population", population)
         self.bias = bool(bias)
-        self.dtype = DTYPES[check_choice("dtype", dtype, tuple(DTYPES))]
+        self.dtype = DTYPES[dtype_name(dtype)]
         self.layer_shapes = [(o, i) for i, o in zip(self.sizes[:-1], self.sizes[1:])]
         self.genome_size = static_genome_size(self.sizes, self.bias)
         self.nonfinite = np.zeros(self.population, bool)
@@ -176,7 +177,7 @@ class ReferenceGRUPolicy:
         self.hidden = check_positive_int("hidden", hidden)
         self.act_dim = check_positive_int("act_dim", act_dim)
         self.population = check_positive_int("population", population)
-        self.dtype = DTYPES[check_choice("dtype", dtype, tuple(DTYPES))]
+        self.dtype = DTYPES[dtype_name(dtype)]
         H, n, m = self.hidden, self.obs_dim, self.act_dim
         self.genome_size = gru_genome_size((n, H, m))
         self.nonfinite = np.zeros(self.population, bool)
