@@ -88,7 +88,9 @@ def test_deploy_run_reproduces_the_engines_fitness(runs):
     run = load_run(runs["cheetah"])
     P = len(run.population)
     env_seeds = rollout_seeds(run.config.seed, 0, np.arange(P), 1, 0)
-    weight_seeds = rollout_seeds(run.config.seed, 0, np.arange(P), 1, 1)
+    # the Gymnasium presets fix the initial weights per population slot (no generation in the seed)
+    weight_generation = 0 if run.config.init_weights == "per-rollout" else None
+    weight_seeds = rollout_seeds(run.config.seed, weight_generation, np.arange(P), 1, 1)
     # generation 1 ran with the statistics from before it: none yet
     run.obs_norm = RunningNorm(run.obs_norm.dim)
     traj = dep.deploy_run(run, run.population, seeds=env_seeds, weight_seeds=weight_seeds)
