@@ -142,12 +142,13 @@ def _coerce(key: str, value: Any, kind: Any) -> Any:
             return value
         raise ConfigError(f"{key} must be true or false; got {value!r}")
     if kind is int:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+        whole = isinstance(value, int) or (isinstance(value, float) and math.isfinite(value) and value.is_integer())
+        if isinstance(value, bool) or not whole:
             raise ConfigError(f"{key} must be an integer; got {value!r}")
         return int(value)
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} must be a number; got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{key} must be a finite number; got {value!r}")
         return float(value)
     if kind is str:
         if not isinstance(value, str):
@@ -187,8 +188,11 @@ def merge(config, overrides: dict, prefix: str = ""):
     return config
 
 
-def from_dict(data: dict) -> EvolveConfig:
-    return validate(merge(EvolveConfig(), data))
+def from_dict(data: dict, import_user_code: bool = False) -> EvolveConfig:
+    """A config from stored data (a run folder's config.json, a worker's copy). A user strategy it
+    names (package.module:ClassName) is not imported unless import_user_code: opening a run folder
+    must never run code the folder names."""
+    return validate(merge(EvolveConfig(), data), import_user_code=import_user_code)
 
 
 def parse_assignment(text: str) -> dict:
@@ -220,6 +224,12 @@ def load_file(path: Path | str) -> dict:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {error}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {str(path)!r} is not UTF-8 text (TOML files are)") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {str(path)!r} is a folder, not a TOML file") from None
+    except OSError as error:
+        raise ConfigError(f"config file {str(path)!r} cannot be read ({error.strerror or error})") from None
 
 
 def presets(folder: str) -> Path:
@@ -281,11 +291,29 @@ def _check_min(key: str, value, minimum) -> None:
         raise ConfigError(f"{key} must be >= {minimum}; got {value!r}")
 
 
-def validate(config: EvolveConfig) -> EvolveConfig:
+def _check_finite(config, prefix: str = "") -> None:
+    """Every number field is finite (merge checks what comes from files; this what code builds)."""
+    for item in dataclasses.fields(config):
+        value, name = getattr(config, item.name), f"{prefix}{item.name}"
+        if dataclasses.is_dataclass(value):
+            _check_finite(value, f"{name}.")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{name} must be a finite number; got {value!r}")
+
+
+def is_user_strategy(name: str) -> bool:
+    """Whether strategy.name points at user code (package.module:ClassName) rather than the registry."""
+    from engine import strategies
+
+    return name not in strategies.REGISTRY
+
+
+def validate(config: EvolveConfig, import_user_code: bool = True) -> EvolveConfig:
     import envs  # the registry of task ids
     from engine.policies import POLICY_KINDS
     from kernels._common import DTYPES, NORMALIZATIONS, RULES
 
+    _check_finite(config)
     if config.task.id not in envs.TASKS:
         raise ConfigError(f"task.id must be one of {', '.join(sorted(envs.TASKS))}; got {config.task.id!r}")
     _check_choice("task.episode", config.task.episode, TRAINING_EPISODE_MODES)
@@ -315,6 +343,8 @@ def validate(config: EvolveConfig) -> EvolveConfig:
         and math.isfinite(policy.init_weight_range)
     ):
         raise ConfigError(f"policy.init_weight_range must be a positive number; got {policy.init_weight_range!r}")
+    if not config.strategy.init_range > 0:
+        raise ConfigError(f"strategy.init_range must be a positive number; got {config.strategy.init_range!r}")
     _check_min("strategy.population", config.strategy.population, 2)
     _check_min("backend.shards", config.backend.shards, 1)
     if config.backend.shards > config.strategy.population:
@@ -333,6 +363,16 @@ def validate(config: EvolveConfig) -> EvolveConfig:
         _check_choice("condition", config.condition, conditions())
     from engine import strategies
 
+    if is_user_strategy(config.strategy.name) and not import_user_code:
+        # checked when the user names it again (resume asks for it), never imported from a file
+        module, sep, attribute = config.strategy.name.partition(":")
+        if not (
+            sep and module and attribute and all(p.isidentifier() for p in (*module.split("."), *attribute.split(".")))
+        ):
+            raise ConfigError(
+                f"strategy.name must be a registered strategy or package.module:ClassName; got {config.strategy.name!r}"
+            )
+        return config
     try:
         strategy = strategies.resolve(config.strategy.name)
     except ValueError as error:

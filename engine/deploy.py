@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 import envs
+from engine import sizing
 from engine.rollout import Rollout, StepSettings
 from engine.trajectory import Trajectory
 
@@ -205,6 +206,9 @@ def deploy(
     settings = StepSettings.frozen(obs_norm, action_clip=action_clip, episode=episode, obs_clip=obs_clip)
     task_kwargs = dict(task_kwargs or {})
     n = len(seeds)
+    if n < 1 or plan.steps < 1:
+        raise ValueError(f"a deployment needs at least one rollout and one step; got {n} and {plan.steps}")
+    sizing.check_deployment(n, plan.steps, 16)  # rewards, flags and the task's info, before the pool exists
     pool = envs.make_pool(task_id, n, threads=threads, **task_kwargs)
     try:
         if not hasattr(policy, "step"):
@@ -266,6 +270,10 @@ def _run(pool, policy, genomes, plan: Deployment, settings: StepSettings, task_i
     if plan.freeze_at is not None:
         mask = np.ones(n, bool) if plan.freeze_mask is None else np.asarray(plan.freeze_mask, bool).reshape(n)
 
+    widths = 16 + pool.act_dim * ("actions" in record) + pool.sims.qpos.shape[1] * ("qpos" in record)
+    if "weights" in record:
+        widths += sum(o * i for o, i in layer_shapes)
+    sizing.check_deployment(n, T, widths)
     rollout = Rollout(pool, policy)
     rollout.start([int(s) for s in plan.seeds], settings)
     rewards = np.zeros((n, T))

@@ -38,13 +38,20 @@ def run_grid(base: cfg.EvolveConfig, out: Path, windows, hebb_hz, seeds, progres
     from engine.evolve import evolve
 
     out = Path(out)
+    configs = {}  # every cell's config is checked before the first one runs
+    for window in windows:
+        for hz in hebb_hz:
+            for seed in seeds:
+                policy = dataclasses.replace(base.policy, kind="hebbian", window=window, hebb_hz=hz)
+                configs[window, hz, seed] = cfg.validate(
+                    dataclasses.replace(base, policy=policy, seed=seed, condition=base.condition)
+                )
     out.mkdir(parents=True, exist_ok=True)
     cells = []
     for window in windows:
         for hz in hebb_hz:
             for seed in seeds:
-                policy = dataclasses.replace(base.policy, kind="hebbian", window=window, hebb_hz=hz)
-                config = cfg.validate(dataclasses.replace(base, policy=policy, seed=seed, condition=base.condition))
+                config = configs[window, hz, seed]
                 run_dir = out / cell_name(window, hz, seed)
                 summary_path = run_dir / "summary.json"
                 resume = (run_dir / "config.json").exists()

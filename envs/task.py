@@ -47,6 +47,7 @@ import mujoco
 import numpy as np
 
 from .gymnasium_terms import reset_noise
+from .keywords import check_keywords
 
 if TYPE_CHECKING:
     from .simulators import Simulations
@@ -179,6 +180,7 @@ class Task:
                     f"unknown keyword argument(s) {', '.join(unknown)} for {self.task_id}; "
                     f"allowed: {', '.join(allowed)}"
                 )
+            check_keywords(self.task_id, type(config), kwargs)
             config = dataclasses.replace(config, **kwargs)
         self.config = config
 

@@ -84,6 +84,9 @@ def run_name(run) -> str:
 
 
 def out_dir(out, run, default: str) -> Path:
+    """The folder a report goes to: `out` if the user gave one, else RUN/<default>, which must be a
+    folder inside the run folder (a link leading elsewhere would have the report overwrite files
+    there)."""
     if out is not None:
         folder = Path(out)
     else:
@@ -91,7 +94,16 @@ def out_dir(out, run, default: str) -> Path:
         if base is None:
             raise AnalysisError("no output folder: give out=... for a run that was not loaded from a folder")
         folder = base / default
-    folder.mkdir(parents=True, exist_ok=True)
+        if folder.is_symlink() or (folder.exists() and not folder.resolve().is_relative_to(base.resolve())):
+            raise AnalysisError(
+                f"{folder} is a link out of the run folder; remove it, or name where the report goes with --out"
+            )
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise AnalysisError(f"{folder} exists and is not a folder") from None
+    except OSError as error:
+        raise AnalysisError(f"cannot make the report folder {folder}: {error.strerror or error}") from None
     return folder
 
 

@@ -8,10 +8,11 @@ passed through as they are; user errors become one line and exit code 2.
 from __future__ import annotations
 
 import json
+import os
 
 import click
 
-from engine.cli import fail, int_option
+from engine.cli import POSITIVE_FLOAT, fail, int_option
 
 
 def _quantity(kind: str, **limits):
@@ -46,15 +47,24 @@ def _run(command: str, *args, threads: int = 0, **options) -> dict:
     """Run the analysis command `command` with Taichi started on --threads (0: all cores) unless it
     already runs in this process; user errors become one line and exit code 2."""
     import kernels
+    from engine import sizing
     from engine.analysis import commands
     from engine.analysis.inputs import AnalysisError
+    from engine.sizing import SizeError
 
+    limit = sizing.THREADS_PER_CORE * max(os.cpu_count() or 1, 2)
+    if threads > limit:
+        fail(f"--threads must be <= {limit} on this machine ({os.cpu_count()} cores; 0: all of them); got {threads}")
     if threads and not kernels.is_initialized():
         kernels.init(threads=threads)
     try:
         return getattr(commands, command)(*args, threads=threads or None, **options)
-    except AnalysisError as error:
+    except (AnalysisError, SizeError) as error:
         fail(str(error))
+    except OSError as error:  # a report that cannot be written: a full disk, a read-only folder
+        fail(f"cannot write {error.filename or 'the report'}: {error.strerror or error}")
+    except MemoryError:
+        fail(f"{command}: out of memory; use fewer rollouts or a shorter time")
 
 
 def _echo_summary(summary: dict, keys, where: str) -> None:
@@ -89,7 +99,10 @@ _GENOME = click.option(
     "--genome", default="best", show_default=True, help="'best', or the index K of a member of the last population."
 )
 _RHO = click.option(
-    "--rho", type=float, default=None, help="Factor of the fixed-point criterion [default: the task's: 0.9; Go1 0.4]."
+    "--rho",
+    type=POSITIVE_FLOAT,
+    default=None,
+    help="Factor of the fixed-point criterion [default: the task's: 0.9; Go1 0.4].",
 )
 _PCA = click.option(
     "--pca-layers",
@@ -177,7 +190,7 @@ def register(cli: click.Group) -> None:
     @_length(None, "Deployment length (s) [default: last switch + the phase before it; 50 s for the default].")
     @click.option(
         "--init-range",
-        type=float,
+        type=POSITIVE_FLOAT,
         default=None,
         help="Initial weights U(-r, r) [default: RUN_A's policy.init_weight_range; the paper's switching runs use 1].",
     )
@@ -302,7 +315,7 @@ def register(cli: click.Group) -> None:
         help="Output .gif (or .mp4 with imageio-ffmpeg) [default: RUN_DIR/render.gif].",
     )
     @_length("10", "Length of the rendered deployment (s).")
-    @click.option("--fps", type=float, default=None, help="Frames per second [default: min(30, 1/dt)].")
+    @click.option("--fps", type=POSITIVE_FLOAT, default=None, help="Frames per second [default: min(30, 1/dt)].")
     @int_option("--width", 480, "Frame width (pixels).", minimum=16)
     @int_option("--height", 320, "Frame height (pixels).", minimum=16)
     @_GENOME
