@@ -26,6 +26,8 @@ import hashlib
 import io
 import json
 import os
+import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -48,6 +50,8 @@ __all__ = [
 ]
 
 META_MEMBER = "__meta_json__"
+# What numpy and zipfile raise for a damaged archive; a checkpoint error is one ValueError line.
+_DAMAGED = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError, KeyError)
 SEPARATOR = "/"
 FORMAT_VERSION = 1
 
@@ -131,20 +135,37 @@ def _open_npz(path: str | os.PathLike):
         raise FileNotFoundError(f"no checkpoint at {npz_path}")
     try:
         archive = np.load(npz_path, allow_pickle=False)
-    except ValueError as exc:  # a pickle file renamed to .npz
-        raise ValueError(f"{npz_path}: not a loadable checkpoint ({exc})") from None
+    except PermissionError:
+        raise
+    except _DAMAGED as exc:  # empty, cut short, or a pickle file renamed to .npz
+        raise ValueError(f"{npz_path}: not a loadable checkpoint ({_why(exc)})") from None
     if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise ValueError(f"{npz_path}: not an npz archive")
+        raise ValueError(f"{npz_path}: not a loadable checkpoint (not an npz archive)")
     return npz_path, archive
+
+
+def _why(exc: BaseException) -> str:
+    """A short reason: numpy's own message for a pickle file suggests allow_pickle=True, which
+    must never be the advice for a file someone shared."""
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if "pickle" in text:
+        return "not an npz archive; pickled data is never loaded"
+    return text[:200]
 
 
 def _read_meta(npz_path: Path, archive) -> dict[str, Any]:
     if META_MEMBER not in archive.files:
         raise ValueError(f"{npz_path} is not a han checkpoint (no {META_MEMBER} member)")
-    raw = archive[META_MEMBER]
-    if raw.dtype != np.uint8 or raw.ndim != 1:
-        raise ValueError(f"{npz_path}: corrupt {META_MEMBER} member")
-    return decode(json.loads(raw.tobytes().decode("utf-8")))
+    try:
+        raw = archive[META_MEMBER]
+        if raw.dtype != np.uint8 or raw.ndim != 1:
+            raise ValueError(f"corrupt {META_MEMBER} member")
+        meta = decode(json.loads(raw.tobytes().decode("utf-8")))
+    except _DAMAGED as exc:
+        raise ValueError(f"{npz_path}: not a loadable checkpoint ({_why(exc)})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{npz_path}: not a loadable checkpoint ({META_MEMBER} is not a JSON object)")
+    return meta
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -161,8 +182,8 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dic
                 continue
             try:
                 arrays[key] = archive[key]
-            except ValueError as exc:  # numpy: "Object arrays cannot be loaded when allow_pickle=False"
-                raise ValueError(f"{npz_path}: refusing to load member {key!r} ({exc})") from None
+            except _DAMAGED as exc:  # numpy: "Object arrays cannot be loaded when allow_pickle=False"
+                raise ValueError(f"{npz_path}: refusing to load member {key!r} ({_why(exc)})") from None
     return arrays, meta
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -11,19 +12,18 @@ from pathlib import Path
 import numpy as np
 
 from engine import config as cfg
-from engine import runs, strategies
+from engine import runs, sizing, strategies
 from engine.backends import Backend, LocalBackend
 from engine.checkpoint import flatten_state, load_checkpoint, save_checkpoint, unflatten_state
 from engine.files import write_json
 from engine.normalization import RunningNorm
-from engine.policies import initial_mean
+from engine.policies import genome_size, initial_mean, policy_sizes
 from engine.provenance import provenance
 
 TIMING_FIELDS = ("wall_s", "env_steps_per_s", "eta_s")
 
 
-class RunFolderError(ValueError):
-    """A run folder that cannot be started or resumed as asked (one-line message)."""
+RunFolderError = runs.RunFolderError  # where callers import it from
 
 
 @dataclass
@@ -46,26 +46,85 @@ def _finite_stats(fitness: np.ndarray) -> dict:
 
 def check_run_folder(out: Path, resume: bool) -> None:
     """RunFolderError if `out` cannot take a new run (it holds one) or cannot be resumed (it holds none)."""
-    config_path = Path(out) / "config.json"
+    out = Path(out)
+    config_path = out / "config.json"
+    too_long = [part for part in out.parts if len(os.fsencode(part)) > 255]
+    if too_long or len(os.fsencode(str(out.absolute()))) > 4000:
+        what = f"the name {too_long[0][:40]}... is longer than 255 bytes" if too_long else "the path is too long"
+        raise RunFolderError(f"--out {str(out)[:80]}...: {what}")
+    for folder in (out, *out.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise RunFolderError(f"--out {out}: {folder} is a file, not a folder")
+            break
     if resume and not config_path.exists():
         raise RunFolderError(f"--resume: {out} is not a run folder (no config.json)")
     if not resume and config_path.exists():
         raise RunFolderError(f"--out {out} already holds a run; pass --resume to continue it or choose another --out")
 
 
+def user_strategy_refusal(out: Path, name: str) -> str:
+    return (
+        f"{out} names the user strategy {name!r}: resuming imports and runs that code, so name it yourself: "
+        f"python run.py evolve --out {out} --resume --strategy {name}"
+    )
+
+
+def resume_command(out: Path, config: cfg.EvolveConfig | None = None) -> str:
+    """The command line that continues the run in `out`."""
+    strategy = ""
+    if config is not None and cfg.is_user_strategy(config.strategy.name):
+        strategy = f" --strategy {config.strategy.name}"
+    return f"python run.py evolve --out {out} --resume{strategy}"
+
+
+def probe(config: cfg.EvolveConfig) -> sizing.RunShape:
+    """The run's observation, action and genome sizes, from a one-simulation pool of its task
+    (ConfigError for task keywords the task refuses)."""
+    import envs
+    from envs.simulators import BatchSimulations
+
+    try:
+        pool = envs.make_pool(config.task.id, 1, threads=1, **config.task.kwargs)
+    except (ValueError, TypeError) as error:
+        raise cfg.ConfigError(f"task.kwargs: {str(error).splitlines()[0] if str(error) else error!r}") from None
+    except OSError as error:  # a model file named by a keyword (xml_file) that cannot be read
+        raise cfg.ConfigError(f"task.kwargs: cannot read {error.filename or 'the model'}: {error.strerror}") from None
+    try:
+        obs_dim, act_dim = pool.obs_dim, pool.act_dim
+        path = "batch" if isinstance(pool.sims, BatchSimulations) else "data"
+    finally:
+        pool.close()
+    return sizing.RunShape(
+        obs_dim=obs_dim,
+        act_dim=act_dim,
+        sizes=tuple(policy_sizes(config.policy, obs_dim, act_dim)),
+        genome_size=genome_size(config.policy, obs_dim, act_dim),
+        simulation_path=path,
+    )
+
+
+def check_runnable(config: cfg.EvolveConfig) -> sizing.RunShape:
+    """The run's shape; ConfigError (one line) when its task refuses the config or this machine
+    cannot hold it (engine.sizing)."""
+    shape = probe(config)
+    sizing.check_run(config, shape)
+    return shape
+
+
 def prepare_run_dir(out: Path, config: cfg.EvolveConfig, resume: bool) -> cfg.EvolveConfig:
-    """Create the folder (or check it for --resume) and return the config the run will use."""
+    """Check the folder (`check_run_folder`) and return the config the run will use: the given
+    one, or on resume the stored one with the given length. Writes nothing."""
     out = Path(out)
-    config_path = out / "config.json"
     check_run_folder(out, resume)
-    if resume:
-        stored = runs.read_config(out)
-        # Only the length of a run may change on resume (longer or shorter; a run already past
-        # the new length just finishes); everything else is the stored config.
-        return dataclasses.replace(stored, generations=config.generations)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(config_path, runs.config_json(config, provenance(config.threads)))
-    return config
+    if not resume:
+        return config
+    stored = runs.read_config(out)
+    if cfg.is_user_strategy(stored.strategy.name) and stored.strategy.name != config.strategy.name:
+        raise RunFolderError(user_strategy_refusal(out, stored.strategy.name))
+    # Only the length of a run may change on resume (longer or shorter; a run already past
+    # the new length just finishes); everything else is the stored config.
+    return cfg.validate(dataclasses.replace(stored, generations=config.generations))
 
 
 def evolve(
@@ -75,20 +134,228 @@ def evolve(
     on_generation: Callable[[Progress], None] | None = None,
     stop_after: int | None = None,
     backend: Backend | None = None,
+    on_note: Callable[[str], None] | None = None,
 ) -> dict:
     """Run (or resume) an evolution into `out`; returns the summary. `stop_after` ends the call
     after that many generations of this call (for tests and benchmarks). `backend` (default: a
-    `LocalBackend`) evaluates the generations; it is started with the run's config and closed."""
+    `LocalBackend`) evaluates the generations; it is started with the run's config and closed.
+    `on_note` hears what a resume repaired (a cut-short log line, a rebuilt best.npz).
+
+    Everything is checked before anything is written: the config, that this machine can hold the
+    run, and on resume that config, checkpoint and log agree (`RunFolderError` otherwise). One
+    process at a time runs in a folder (`runs.RunLock`). A new run that fails or is interrupted
+    before its first checkpoint leaves no folder behind."""
     out = Path(out)
+    notes = on_note or (lambda text: None)
     config = prepare_run_dir(out, config, resume)
-    if resume and config.generations != runs.read_config(out).generations:
-        write_json(out / "config.json", runs.config_json(config, runs.stored_provenance(out)))
-    evaluator = backend if backend is not None else LocalBackend()
+    shape = check_runnable(config)
+    created = None if resume else _create_folder(out)
+    lock, locked = runs.RunLock(out), False
     try:
-        evaluator.start(config)
-        return _loop(config, out, evaluator, on_generation, stop_after)
+        lock.acquire()
+        locked = True
+        check_run_folder(out, resume)  # again, under the lock: another process may have started here
+        strategy = _make_strategy(config, shape.genome_size)
+        start = _restore(out, config, shape, strategy, notes) if resume else _Start()
+        # Checked: from here on the folder is written.
+        if resume:
+            start.apply_repairs(out)
+            if config.generations != runs.read_config(out).generations:
+                write_json(out / "config.json", runs.config_json(config, runs.stored_provenance(out)))
+        else:
+            write_json(out / "config.json", runs.config_json(config, provenance(config.threads)))
+        evaluator = backend if backend is not None else LocalBackend()
+        try:
+            evaluator.start(config)
+            if evaluator.genome_size != shape.genome_size or evaluator.obs_dim != shape.obs_dim:
+                raise RuntimeError("the evaluator's policy differs from the probed one")
+            return _loop(config, out, evaluator, strategy, start, on_generation, stop_after)
+        finally:
+            evaluator.close()
+    except BaseException:
+        lock.release()
+        if locked and not resume and not runs.checkpoint_exists(out / runs.LATEST):
+            _discard(out, created)
+        raise
     finally:
-        evaluator.close()
+        lock.release()
+
+
+def _create_folder(out: Path) -> Path | None:
+    """Make `out` (and missing parents); the top-most folder this made, None if `out` existed."""
+    missing = [folder for folder in (out, *out.parents) if not folder.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        for folder in missing:  # innermost first: leave no half-made path behind
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        raise
+    return missing[-1] if missing else None
+
+
+def _discard(out: Path, created: Path | None) -> None:
+    """Remove what a new run that never got a checkpoint wrote, so the same command can run again:
+    the folders it made, or (in a folder that was there before) its files."""
+    import shutil
+
+    if created is not None:
+        shutil.rmtree(created, ignore_errors=True)
+        return
+    for name in ("config.json", "log.jsonl", "summary.json", runs.LOCK):
+        try:
+            (out / name).unlink(missing_ok=True)
+        except OSError:
+            pass
+    shutil.rmtree(out / "checkpoints", ignore_errors=True)
+
+
+@dataclass
+class _Start:
+    """Where the loop starts: generation 0, or what the latest checkpoint holds."""
+
+    generation: int = 0
+    obs_norm: RunningNorm | None = None
+    best_fitness: float = -np.inf
+    best_genome: np.ndarray | None = None
+    best_arrays: dict | None = None
+    """The best genome's best.npz arrays (genome and observation statistics)."""
+    best_generation: int = 0
+    env_steps_total: int = 0
+    wall_total: float = 0.0
+    log: list = dataclasses.field(default_factory=list)
+    rebuild_best: bool = False
+    rewrite_log: bool = False
+
+    def apply_repairs(self, out: Path) -> None:
+        if self.rewrite_log:
+            runs.write_log(out, self.log)
+        if self.rebuild_best:
+            save_checkpoint(
+                out / runs.BEST, self.best_arrays, {"fitness": self.best_fitness, "generation": self.best_generation}
+            )
+
+
+#: Settings that may differ between a checkpoint and the config that resumes it.
+RESUMABLE_CHANGES = ("generations", "threads")
+
+
+def _stored_settings(config: cfg.EvolveConfig) -> dict:
+    from engine.files import jsonable
+
+    data = cfg.to_dict(config)
+    for key in RESUMABLE_CHANGES:
+        data.pop(key)
+    return jsonable(data)
+
+
+def _differences(old: dict, new: dict, prefix: str = "") -> list[str]:
+    found = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key), new.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            found += _differences(a, b, f"{prefix}{key}.")
+        elif a != b:
+            found.append(f"{prefix}{key}: {a!r} -> {b!r}")
+    return found
+
+
+def _restore(out: Path, config: cfg.EvolveConfig, shape: sizing.RunShape, strategy, notes) -> _Start:
+    """Read and check the latest checkpoint, best.npz and the log against the config; writes nothing
+    (the repairs are applied by the caller). RunFolderError with what to do when they disagree."""
+    latest = out / runs.LATEST
+    redo = f"or move {out / 'checkpoints'} away to redo the run from generation 0 (it gives the same log)"
+    rows, cut = runs.read_log_checked(out)
+    cut_note = f"the last line of {out / 'log.jsonl'} was cut short; it is left out and redone"
+    if not runs.checkpoint_exists(latest):
+        if cut:
+            notes(cut_note)
+        if len(rows) > 1:
+            notes(f"{out} has no checkpoint: its {len(rows)} logged generations are redone from generation 0")
+        return _Start(log=[], rewrite_log=bool(rows) or cut)
+    try:
+        arrays, meta = load_checkpoint(latest)
+    except ValueError as error:
+        raise RunFolderError(f"{error}; restore it, {redo}") from None
+    try:
+        start = _start_from(arrays, meta, config, shape, strategy)
+    except (KeyError, ValueError, TypeError, IndexError) as error:
+        raise RunFolderError(f"{latest}.npz does not fit this run ({error}); restore it, {redo}") from None
+    stored = meta.get("config")
+    if stored is not None:
+        changed = _differences(stored, _stored_settings(config))
+        if changed:
+            raise RunFolderError(
+                f"{out / 'config.json'} differs from the config its checkpoint was made with "
+                f"({'; '.join(changed[:3])}); restore config.json, or start a new run in another --out"
+            )
+    done = start.generation
+    last_row = meta.get("last_row")
+    if len(rows) == done - 1 and isinstance(last_row, dict) and last_row.get("generation") == done:
+        rows = [*rows, last_row]  # the checkpoint's own row: the log was cut (or lost) at it
+        notes(f"{out / 'log.jsonl'} lacked generation {done}'s row; restored from the checkpoint")
+        cut, mended = False, True
+    else:
+        mended = False
+    if len(rows) < done or any(row.get("generation") != i + 1 for i, row in enumerate(rows[:done])):
+        raise RunFolderError(
+            f"{out / 'log.jsonl'} holds {min(len(rows), done)} of the {done} generations the checkpoint has "
+            f"done, in order; restore log.jsonl, {redo}"
+        )
+    # A kill between the log write and the checkpoint leaves one extra line: drop it, it is redone.
+    start.log, start.rewrite_log = rows[:done], len(rows) != done or cut or mended
+    if cut and len(rows) <= done:
+        notes(cut_note)
+    if len(rows) > done + 1:
+        notes(f"{out / 'log.jsonl'} ran {len(rows) - done} generations past the checkpoint; those are redone")
+    if start.best_genome is not None:
+        try:
+            best_meta = load_checkpoint(out / runs.BEST)[1]
+            usable = float(best_meta["fitness"]) >= start.best_fitness
+        except (FileNotFoundError, ValueError, KeyError, TypeError):
+            usable = False
+        if not usable:
+            start.rebuild_best = True
+            how = "" if "best/genome" in arrays else " (with the latest observation statistics: an older checkpoint)"
+            notes(f"{out / runs.BEST}.npz was missing or damaged; rebuilt from the latest checkpoint{how}")
+    return start
+
+
+def _start_from(arrays: dict, meta: dict, config, shape, strategy) -> _Start:
+    """The loop's start from a loaded checkpoint; KeyError/ValueError when its contents do not fit."""
+    population, genome = config.strategy.population, shape.genome_size
+    for key, expected in (
+        ("population", (population, genome)),
+        ("fitness", (population,)),
+        ("best_genome", (genome,)),
+        ("obs_norm/mean", (shape.obs_dim,)),
+        ("obs_norm/m2", (shape.obs_dim,)),
+    ):
+        if arrays[key].shape != expected:
+            raise ValueError(f"{key} has shape {arrays[key].shape}, the run needs {expected}")
+    generation = int(meta["generation"])
+    if generation < 1:
+        raise ValueError(f"generation {generation}")
+    strategy.load_state_dict(unflatten_state("strategy", arrays, meta["scalars"]))
+    obs_norm = runs.obs_norm_from(arrays, shape.obs_dim)
+    best_fitness = float(meta["best_fitness"])
+    best_genome = arrays["best_genome"] if np.isfinite(best_fitness) else None
+    if "best/genome" in arrays:
+        best_arrays = {key.removeprefix("best/"): value for key, value in arrays.items() if key.startswith("best/")}
+    else:  # written before the best's observation statistics were kept in latest.npz
+        best_arrays = {"genome": arrays["best_genome"], **runs.obs_norm_arrays(obs_norm)}
+    return _Start(
+        generation=generation,
+        obs_norm=obs_norm,
+        best_fitness=best_fitness,
+        best_genome=best_genome,
+        best_arrays=best_arrays if best_genome is not None else None,
+        best_generation=int(meta.get("best_generation", generation)),
+        env_steps_total=int(meta["env_steps_total"]),
+        wall_total=float(meta["wall_total"]),
+    )
 
 
 def _make_strategy(config: cfg.EvolveConfig, genome_size: int) -> strategies.Strategy:
@@ -104,22 +371,12 @@ def _make_strategy(config: cfg.EvolveConfig, genome_size: int) -> strategies.Str
     )
 
 
-def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
-    strategy = _make_strategy(config, evaluator.genome_size)
-    obs_norm = RunningNorm(evaluator.obs_dim)
-    log = []
-    start_generation, best_fitness, best_genome = 0, -np.inf, None
-    env_steps_total, wall_total = 0, 0.0
-    if runs.checkpoint_exists(out / runs.LATEST):
-        arrays, meta = load_checkpoint(out / runs.LATEST)
-        strategy.load_state_dict(unflatten_state("strategy", arrays, meta["scalars"]))
-        obs_norm = runs.obs_norm_from(arrays, evaluator.obs_dim)
-        start_generation = int(meta["generation"])
-        best_fitness, best_genome = float(meta["best_fitness"]), arrays["best_genome"]
-        env_steps_total, wall_total = int(meta["env_steps_total"]), float(meta["wall_total"])
-        # A kill between the log write and the checkpoint leaves one extra line: drop it, it is redone.
-        log = runs.read_log(out)[:start_generation]
-        runs.write_log(out, log)
+def _loop(config, out, evaluator, strategy, start: _Start, on_generation, stop_after) -> dict:
+    obs_norm = start.obs_norm if start.obs_norm is not None else RunningNorm(evaluator.obs_dim)
+    log = start.log
+    start_generation, best_fitness, best_genome = start.generation, start.best_fitness, start.best_genome
+    best_arrays, best_generation = start.best_arrays, start.best_generation
+    env_steps_total, wall_total = start.env_steps_total, start.wall_total
 
     done_this_call = 0
     for generation in range(start_generation, config.generations):
@@ -136,11 +393,8 @@ def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
             champion = int(np.argmax(np.where(finite, result.fitness, -np.inf)))
             if result.fitness[champion] > best_fitness:
                 best_fitness, best_genome = float(result.fitness[champion]), solutions[champion].copy()
-                save_checkpoint(
-                    out / runs.BEST,
-                    {"genome": best_genome, **runs.obs_norm_arrays(obs_norm)},
-                    {"fitness": best_fitness, "generation": generation + 1},
-                )
+                best_arrays, best_generation = {"genome": best_genome, **runs.obs_norm_arrays(obs_norm)}, generation + 1
+                save_checkpoint(out / runs.BEST, best_arrays, {"fitness": best_fitness, "generation": best_generation})
         wall = time.perf_counter() - started
         env_steps_total += result.env_steps
         wall_total += wall
@@ -162,15 +416,18 @@ def _loop(config, out, evaluator, on_generation, stop_after) -> dict:
         runs.write_log(out, log)
         _save_latest(
             out,
+            config,
             strategy,
             obs_norm,
             solutions,
             result.fitness,
             generation + 1,
             best_fitness,
-            best_genome,
+            best_arrays,
+            best_generation,
             env_steps_total,
             wall_total,
+            row,
         )
         done_this_call += 1
         if on_generation is not None:
@@ -221,24 +478,44 @@ def held_out_evaluation(config: cfg.EvolveConfig, genome: np.ndarray, obs_norm: 
 
 
 def _save_latest(
-    out, strategy, obs_norm, solutions, fitness, generation, best_fitness, best_genome, env_steps_total, wall_total
+    out,
+    config,
+    strategy,
+    obs_norm,
+    solutions,
+    fitness,
+    generation,
+    best_fitness,
+    best_arrays,
+    best_generation,
+    env_steps_total,
+    wall_total,
+    last_row,
 ) -> None:
+    """The resume point. It also keeps what best.npz holds (under best/, so that a lost best.npz is
+    rebuilt exactly), the config it was made with (so that an edited config.json is noticed) and
+    its generation's log row (so that a log cut short at that row is mended)."""
     arrays, scalars = flatten_state("strategy", strategy.state_dict())
     arrays.update(runs.obs_norm_arrays(obs_norm))
     arrays.update(
         population=solutions,
         fitness=fitness,
-        best_genome=best_genome if best_genome is not None else np.zeros(solutions.shape[1]),
+        best_genome=best_arrays["genome"] if best_arrays is not None else np.zeros(solutions.shape[1]),
     )
+    if best_arrays is not None:
+        arrays.update({f"best/{key}": value for key, value in best_arrays.items()})
     save_checkpoint(
         out / runs.LATEST,
         arrays,
         {
             "generation": generation,
             "best_fitness": best_fitness,
+            "best_generation": best_generation,
             "scalars": scalars,
             "env_steps_total": env_steps_total,
             "wall_total": wall_total,
+            "config": _stored_settings(config),
+            "last_row": last_row,
         },
     )
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
 from pathlib import Path
 
 import click
 
-from engine.cli import fail
+from engine.cli import fail, isolate_private_ray
 
 DEFAULT_CONFIG = "default.toml"
 CONNECT_LIMIT_S = 60
@@ -104,19 +105,79 @@ def _loggers(tensorboard, wandb, mlflow):
     return Loggers([logger for logger in chosen if logger is not None])
 
 
-def _network(config) -> str:
-    """'hebbian 17-16-6, 1840 parameters': the policy the run evolves (a one-simulation pool gives the
-    task's observation and action sizes)."""
-    import envs
-    from engine.policies import genome_size, policy_sizes
+def _os_error_line(error: BaseException, out) -> str:
+    """'cannot write runs/x: No space left on device': an OSError (or MemoryError) in one line."""
+    if isinstance(error, MemoryError):
+        return "out of memory"
+    where = error.filename or out
+    return f"cannot write {where}: {error.strerror or error}"
 
-    pool = envs.make_pool(config.task.id, 1, threads=1, **config.task.kwargs)
+
+def _network(config, shape) -> str:
+    """'hebbian 17-16-6, 1840 parameters': the policy the run evolves."""
+    return f"{config.policy.kind} {'-'.join(map(str, shape.sizes))}, {shape.genome_size} parameters"
+
+
+def _resume_conflicts(stored, task, condition, options: dict, assignments) -> list[str]:
+    """Settings given beside --resume that differ from the stored run's (only --generations may)."""
+    from engine import config as cfg
+
+    given: dict = {}
+    for layer in (options, *(cfg.parse_assignment(a) for a in assignments)):
+        given = _deep_update(given, layer)
+    if task is not None:
+        given.setdefault("task", {})["id"] = task
+    if condition is not None:
+        given["condition"] = condition
+    given.pop("generations", None)
+    conflicts: list[str] = []
+
+    def visit(node: dict, current: dict, prefix: str) -> None:
+        for key, value in node.items():
+            name, have = f"{prefix}{key}", current.get(key) if isinstance(current, dict) else None
+            if isinstance(value, dict) and isinstance(have, dict) and key != "kwargs" and key != "params":
+                visit(value, have, f"{name}.")
+            elif isinstance(value, dict) and isinstance(have, dict):
+                if {**have, **value} != have:
+                    conflicts.append(f"{name} is {have!r}, not {value!r}")
+            elif have != value:
+                conflicts.append(f"{name} is {have!r}, not {value!r}")
+
+    visit(given, cfg.to_dict(stored), "")
+    return conflicts
+
+
+def _deep_update(base: dict, layer: dict) -> dict:
+    merged = dict(base)
+    for key, value in layer.items():
+        nested = isinstance(value, dict) and isinstance(merged.get(key), dict)
+        merged[key] = _deep_update(merged[key], value) if nested else value
+    return merged
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise _Terminated
+
+
+def _stopped_line(out, config, why: str, interrupted: bool = False) -> tuple[str, int]:
+    """The one line (and exit code) for a run that stopped before its end: what was kept and how to go on."""
+    from engine import runs
+    from engine.checkpoint import load_checkpoint_meta
+    from engine.evolve import resume_command
+
+    latest = Path(out) / runs.LATEST
+    if not runs.checkpoint_exists(latest):
+        when = " before the first generation was saved" if interrupted else ""
+        return f"{why}{when}; nothing was kept in {out}", 2
     try:
-        sizes = policy_sizes(config.policy, pool.obs_dim, pool.act_dim)
-        count = genome_size(config.policy, pool.obs_dim, pool.act_dim)
-    finally:
-        pool.close()
-    return f"{config.policy.kind} {'-'.join(map(str, sizes))}, {count} parameters"
+        done = int(load_checkpoint_meta(latest)["generation"])
+    except (ValueError, KeyError, OSError):
+        done = "?"
+    return f"{why} after generation {done} of {config.generations}; continue with: {resume_command(out, config)}", 1
 
 
 def register(cli: click.Group) -> None:
@@ -217,7 +278,7 @@ def register(cli: click.Group) -> None:
         """Evolve a population of controllers (with no options: the built-in default, Swimmer HAN E)."""
         from engine import config as cfg
         from engine import runs
-        from engine.evolve import RunFolderError, check_run_folder
+        from engine.evolve import RunFolderError, check_run_folder, check_runnable, user_strategy_refusal
         from engine.evolve import evolve as run_evolution
         from engine.loggers import LoggerError
 
@@ -233,15 +294,24 @@ def register(cli: click.Group) -> None:
             if resume and not grid:
                 if not out or not (Path(out) / "config.json").exists():
                     fail(f"--resume needs --out pointing at a run folder; {out!r} has no config.json")
-                config = cfg.merge(
-                    runs.read_config(Path(out)), {k: v for k, v in options.items() if k == "generations"}
-                )
+                stored = runs.read_config(Path(out))
+                if cfg.is_user_strategy(stored.strategy.name) and strategy != stored.strategy.name:
+                    fail(user_strategy_refusal(Path(out), stored.strategy.name))
+                conflicts = _resume_conflicts(stored, task, condition, options, assignments)
+                if config_file or eval_every is not None or eval_rollouts is not None:
+                    conflicts.append("--config/--eval-every/--eval-rollouts cannot change a stored run")
+                if conflicts:
+                    fail(f"--resume continues {out} as it was made: {conflicts[0]} (only --generations may change)")
+                length = {k: v for k, v in options.items() if k == "generations"}
+                config = cfg.validate(cfg.merge(stored, length), import_user_code=strategy is not None)
             else:
                 config = cfg.resolve(
                     task=task, condition=condition, config_file=config_file, options=options, assignments=assignments
                 )
-        except cfg.ConfigError as error:
+        except (cfg.ConfigError, RunFolderError) as error:
             fail(str(error))
+        if backend_name == "ray" and not grid:
+            isolate_private_ray(ray_address)
         backend = _backend_for(backend_name, ray_address, workers, grid)
         if backend is not None and not resume:
             config = _ray_shards(config, backend, config_file, assignments)
@@ -257,21 +327,29 @@ def register(cli: click.Group) -> None:
             except ValueError as error:
                 fail(str(error))
             out = Path(out or f"runs/grid-{config.task.id.split('/')[-1]}")
-            run_grid(config, out, **cells, progress=lambda prefix: _progress_printer(quiet, prefix))
+            try:
+                check_runnable(config)
+                run_grid(config, out, **cells, progress=lambda prefix: _progress_printer(quiet, prefix))
+            except (cfg.ConfigError, RunFolderError) as error:
+                fail(str(error))
+            except OSError as error:
+                fail(_os_error_line(error, out))
             click.echo(f"grid summary: {out / 'grid.md'}")
             return
         out = Path(out or f"runs/{config.task.id.split('/')[-1]}-{config.condition or 'custom'}-s{config.seed}")
         try:  # everything that can refuse the run, before anything is printed or written
             check_run_folder(out, resume)
+            shape = check_runnable(config)
             loggers = _loggers(tensorboard, wandb, mlflow)
             loggers.start(config, out)
-        except (RunFolderError, LoggerError) as error:
+        except (RunFolderError, LoggerError, cfg.ConfigError) as error:
             if backend is not None:
                 backend.close()
             fail(str(error))
         if not quiet:
             click.echo(
-                f"run folder {out}: {config.task.id}, condition {config.condition or 'custom'}, {_network(config)}, "
+                f"run folder {out}: {config.task.id}, condition {config.condition or 'custom'}, "
+                f"{_network(config, shape)}, "
                 f"{config.strategy.name} population {config.strategy.population} x {config.repeats} repeats, "
                 f"{config.task.steps} steps, {config.generations} generations"
             )
@@ -286,6 +364,7 @@ def register(cli: click.Group) -> None:
         from engine.backends import BackendError
 
         started = time.perf_counter()
+        previous_term = signal.signal(signal.SIGTERM, _raise_terminated)
         try:
             printer = _progress_printer(quiet)
 
@@ -293,14 +372,34 @@ def register(cli: click.Group) -> None:
                 printer(progress)
                 loggers.log(progress.generation, progress.row)
 
-            summary = run_evolution(config, out, resume=resume, on_generation=on_generation, backend=backend)
+            def on_note(text):
+                click.echo(f"note: {text}", err=True)
+
+            summary = run_evolution(
+                config, out, resume=resume, on_generation=on_generation, backend=backend, on_note=on_note
+            )
         except (RunFolderError, cfg.ConfigError) as error:
             fail(str(error))
         except BackendError as error:
             again = f" --ray-address {ray_address}" if ray_address else ""
             hint = f"; continue with: python run.py evolve --out {out} --resume --backend {backend_name}{again}"
             fail(f"{error}{hint if runs.checkpoint_exists(out / runs.LATEST) else ''}", code=1)
+        except KeyboardInterrupt:
+            fail(_stopped_line(out, config, "interrupted (SIGINT)", True)[0], code=130)
+        except _Terminated:
+            fail(_stopped_line(out, config, "terminated (SIGTERM)", True)[0], code=143)
+        except SystemError as error:
+            # Ray's Cython calls (ray.wait, ray.get) report a signal handler's exception this way
+            if isinstance(error.__cause__, KeyboardInterrupt):
+                fail(_stopped_line(out, config, "interrupted (SIGINT)", True)[0], code=130)
+            if isinstance(error.__cause__, _Terminated):
+                fail(_stopped_line(out, config, "terminated (SIGTERM)", True)[0], code=143)
+            raise
+        except (OSError, MemoryError) as error:
+            line, code = _stopped_line(out, config, _os_error_line(error, out))
+            fail(line, code=code)
         finally:
+            signal.signal(signal.SIGTERM, previous_term)
             loggers.close()
             if backend is not None:
                 backend.close()

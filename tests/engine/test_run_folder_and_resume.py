@@ -33,11 +33,12 @@ def small_config(**overrides):
 def test_a_config_with_an_infinite_range_reads_back(tmp_path):
     # Hopper's preset has healthy_z_range = [0.7, inf]: config.json stores inf in the one JSON
     # convention of engine.files, and every command that opens the folder reads it back as inf
-    from engine.evolve import prepare_run_dir
+    from engine.files import write_json
 
     config = cfg.resolve(task="Hopper-v5", condition="E")
     assert config.task.kwargs["healthy_z_range"][1] == float("inf")
-    prepare_run_dir(tmp_path / "run", config, resume=False)
+    (tmp_path / "run").mkdir()
+    write_json(tmp_path / "run" / "config.json", runs.config_json(config))
     assert "Infinity" not in (tmp_path / "run" / "config.json").read_text()
     assert runs.read_config(tmp_path / "run") == config
 
