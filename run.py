@@ -10,6 +10,12 @@ import sys
 
 import click
 
+from engine import isolation
+from engine.cli import fail, gl_backend_problem
+
+if isolation.is_isolated():  # re-run by isolate_private_ray inside the private namespaces
+    isolation.enter()
+
 COMMAND_MODULES = ("engine.cli.evolve", "engine.cli.suite", "engine.cli.bench", "engine.cli.analysis")
 
 
@@ -18,6 +24,10 @@ COMMAND_MODULES = ("engine.cli.evolve", "engine.cli.suite", "engine.cli.bench", 
 def cli() -> None:
     """han: evolve and analyse Hebbian Attractor Networks on MuJoCo locomotion tasks."""
 
+
+_gl_problem = gl_backend_problem()
+if _gl_problem is not None:
+    fail(_gl_problem)
 
 for _module in COMMAND_MODULES:
     try:

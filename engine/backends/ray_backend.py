@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine import config as cfg
+from engine import isolation
 from engine.backends.base import Backend, BackendError, NoWorkersLeft, check_genomes, combine, shard_ranges
 from engine.evaluate import EvalResult
 from engine.normalization import RunningNorm
@@ -176,7 +177,14 @@ class RayBackend(Backend):
             quiet = dict(logging_level=logging.WARNING, log_to_driver=False)
             try:
                 if target is None:
-                    ray.init(address="local", num_cpus=os.cpu_count() or 1, include_dashboard=False, **quiet)
+                    with isolation.quiet_native_stderr():
+                        ray.init(
+                            address="local",
+                            num_cpus=os.cpu_count() or 1,
+                            include_dashboard=False,
+                            _node_ip_address="127.0.0.1",  # nothing to advertise beyond this machine
+                            **quiet,
+                        )
                 else:
                     ray.init(address=target, **quiet)
             except Exception as error:  # Ray raises several kinds; the command line needs one line

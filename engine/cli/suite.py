@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from engine.cli import fail, int_option
+from engine.cli import fail, int_option, isolate_private_ray
 
 
 def _hms(seconds: float) -> str:
@@ -81,6 +81,8 @@ def register(cli: click.Group) -> None:
         if dry_run:
             _dry_run(cells, states, st.measured_rates(cells))
             return
+        if backend_name == "ray":
+            isolate_private_ray(ray_address)
         st.write_index(out, parsed, cells, scaled, Path(spec))
         todo = [c for c, s in zip(cells, states) if s != "done"]
         click.echo(
