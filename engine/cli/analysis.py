@@ -304,6 +304,8 @@ def register(cli: click.Group) -> None:
                 f"{r['task']:16s} {r['controller']:24s} n {r['n']:2d}  {r['mean']:10.1f}  "
                 f"[{r['ci95_low']:.1f}, {r['ci95_high']:.1f}]{paper}"
             )
+        if summary["unfinished"]:
+            click.echo(f"left out {len(summary['unfinished'])} unfinished run(s), e.g. {summary['unfinished'][0]}")
         click.echo(f"written: {options['out']}/table.md, table.tex, table.csv, curves.png, index.html")
 
     @cli.command()

@@ -83,3 +83,17 @@ def test_a_cell_whose_runs_differ_beyond_the_seed_is_one_line_and_exit_code_2(ba
     assert result.returncode == 2 and "policy.window" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert run_cli("table", str(tmp_path / "nothing"), "--out", str(tmp_path / "r")).returncode == 2
+
+
+def test_unfinished_runs_are_left_out_and_listed(base_run, tmp_path):
+    done = [seeded_copy(base_run, tmp_path / f"s{seed}", seed, 5.0 + seed) for seed in (0, 1)]
+    going = seeded_copy(base_run, tmp_path / "s2", 2, 1000.0)
+    rows = (going / "log.jsonl").read_text().splitlines()
+    (going / "log.jsonl").write_text(rows[0] + "\n")  # 1 of its 3 generations so far
+    summary = table([*done, going], tmp_path / "report")
+    (row,) = summary["rows"]
+    assert row["n"] == 2 and row["mean"] == pytest.approx(5.5)
+    assert summary["unfinished"] == [str(going)]
+    assert "1 unfinished run(s) left out" in (tmp_path / "report" / "table.md").read_text()
+    with pytest.raises(AnalysisError, match="finished"):
+        table([going], tmp_path / "other")

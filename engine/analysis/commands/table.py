@@ -131,7 +131,13 @@ def table(dirs, out, statistic: str = "final", rollouts: int = 10, *, threads: i
         raise AnalysisError(f"--statistic must be one of {', '.join(STATISTICS)}; got {statistic!r}")
     if rollouts < 1:
         raise AnalysisError("--rollouts must be >= 1")
-    entries = collect(dirs)
+    entries, unfinished = [], []
+    for entry in collect(dirs):
+        # the paper's statistics are read at a run's end: a run still going would enter as a shorter one
+        done = len(run_folders.read_log(entry["path"])) >= entry["config"].generations
+        (entries if done else unfinished).append(entry)
+    if not entries:
+        raise AnalysisError(f"none of the {len(unfinished)} runs under {', '.join(map(str, dirs))} has finished yet")
     cells: dict[tuple[str, str], list[dict]] = {}
     for entry in entries:
         cells.setdefault((entry["task"], entry["controller"]), []).append(entry)
@@ -162,7 +168,8 @@ def table(dirs, out, statistic: str = "final", rollouts: int = 10, *, threads: i
     folder = Path(out)
     report = Report(folder)
     _write_csv(folder / "table.csv", rows)
-    atomic_write_text(folder / "table.md", _markdown(rows, statistic))
+    left_out = f"\n{len(unfinished)} unfinished run(s) left out.\n" if unfinished else ""
+    atomic_write_text(folder / "table.md", _markdown(rows, statistic) + left_out)
     atomic_write_text(folder / "table.tex", _latex(rows, statistic))
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     report.figure(
@@ -186,7 +193,13 @@ def table(dirs, out, statistic: str = "final", rollouts: int = 10, *, threads: i
             for r in rows
         ],
     )
-    summary = {"command": "table", "inputs": [str(d) for d in dirs], "statistic": statistic, "rows": rows}
+    summary = {
+        "command": "table",
+        "inputs": [str(d) for d in dirs],
+        "statistic": statistic,
+        "rows": rows,
+        "unfinished": [str(e["path"]) for e in unfinished],
+    }
     if statistic == "reeval":
         summary["rollouts"] = rollouts
     return report.write(summary, "table")
