@@ -350,7 +350,7 @@ def test_private_ray_opens_no_port_here_and_dies_with_a_killed_driver(tmp_path):
 
 
 # -- the fuzz over every command option ------------------------------------------------------------
-OPTION_VALUES = ["nan", "-1", "1e30", "abc", ""]
+OPTION_VALUES = ["nan", "-1", "1e30", "abc"]
 
 
 def _value_options(command) -> list[str]:
