@@ -174,8 +174,9 @@ class RunLock:
         handle.seek(0)
         handle.truncate()
         # inside the private Ray namespaces (engine.isolation) our pid means nothing outside them
-        private = os.environ.get("HAN_RAY_ISOLATED") == "1"
-        handle.write("a --backend ray run\n" if private else f"{os.getpid()}\n")
+        from engine.isolation import is_isolated
+
+        handle.write("a --backend ray run\n" if is_isolated() else f"{os.getpid()}\n")
         handle.flush()
         self._handle = handle
         return self
