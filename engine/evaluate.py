@@ -272,6 +272,13 @@ class Evaluator:
         self, genomes: np.ndarray, generation: int, obs_norm: RunningNorm, individuals: np.ndarray | None = None
     ) -> EvalResult:
         """Roll out `genomes` (n, d), n = num_individuals; `individuals` are their population indices."""
+        return SimulationResults.finish([self.simulate(genomes, generation, obs_norm, individuals)], self)
+
+    def simulate(
+        self, genomes: np.ndarray, generation: int, obs_norm: RunningNorm, individuals: np.ndarray | None = None
+    ) -> SimulationResults:
+        """`evaluate`'s rollouts, per simulation and not yet reduced: the blocks of several evaluators
+        (processes) over consecutive individuals reduce to exactly what one evaluator gives."""
         config, repeats = self.config, self.repeats
         genomes = np.asarray(genomes, np.float64)
         if genomes.shape != (self.num_individuals, self.genome_size):
@@ -303,17 +310,47 @@ class Evaluator:
                 future.exception()
         for future in futures:
             future.result()
+        lanes = self.lanes
+        return SimulationResults(
+            returns=np.concatenate([lane.returns for lane in lanes]),
+            nonfinite=np.concatenate([lane.policy.nonfinite() for lane in lanes]),
+            counts=np.concatenate([lane.seen.counts for lane in lanes]),
+            shift=np.concatenate([lane.seen.shift for lane in lanes]),
+            s1=np.concatenate([lane.seen.s1 for lane in lanes]),
+            s2=np.concatenate([lane.seen.s2 for lane in lanes]),
+            env_steps=sum(lane.env_steps for lane in lanes),
+        )
 
-        returns = np.concatenate([lane.returns for lane in self.lanes])
-        nonfinite_sims = np.concatenate([lane.policy.nonfinite() for lane in self.lanes]) | ~np.isfinite(returns)
-        returns = np.where(np.isfinite(returns), returns, 0.0).reshape(self.num_individuals, repeats)
-        nonfinite = nonfinite_sims.reshape(self.num_individuals, repeats).any(axis=1)
+
+@dataclass
+class SimulationResults:
+    """Per simulation (individual-major): what the rollouts left before the reduction to an
+    `EvalResult`; the observation sums are `_ObsAccumulator`'s."""
+
+    returns: np.ndarray
+    nonfinite: np.ndarray
+    counts: np.ndarray
+    shift: np.ndarray
+    s1: np.ndarray
+    s2: np.ndarray
+    env_steps: int
+
+    @staticmethod
+    def finish(blocks: list[SimulationResults], shape) -> EvalResult:
+        """Consecutive blocks of simulations (in order) -> the result of all of them. `shape` gives
+        `repeats` and `obs_dim` (an Evaluator)."""
+        repeats, obs_dim = shape.repeats, shape.obs_dim
+        returns = np.concatenate([b.returns for b in blocks])
+        nonfinite_sims = np.concatenate([b.nonfinite for b in blocks]) | ~np.isfinite(returns)
+        num_individuals = len(returns) // repeats
+        returns = np.where(np.isfinite(returns), returns, 0.0).reshape(num_individuals, repeats)
+        nonfinite = nonfinite_sims.reshape(num_individuals, repeats).any(axis=1)
         fitness = np.where(nonfinite, -np.inf, returns.mean(axis=1))
-        obs_delta = _ObsAccumulator.finish([lane.seen for lane in self.lanes], self.obs_dim)
+        obs_delta = _ObsAccumulator.finish(blocks, obs_dim)
         return EvalResult(
             returns=returns,
             fitness=fitness,
             nonfinite=nonfinite,
             obs_delta=obs_delta,
-            env_steps=sum(lane.env_steps for lane in self.lanes),
+            env_steps=int(sum(b.env_steps for b in blocks)),
         )

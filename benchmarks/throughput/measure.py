@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from . import loop_work
 from .report import command_line
 from .settings import CONDITION, MEMORY_PROBE_STEPS, ROOT, RSS_METHOD, Settings
+from .threads import split_by_thread, thread_cpu
 from .ways import Engine, Older, Physics, Reference, Replay, count_physics, engine_config
 
 
@@ -47,22 +49,32 @@ def _cpu_seconds() -> float:
 
 def interleaved(
     candidates: dict[str, object], repeats: int, progress: Callable[[str], None] | None = None
-) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
-    """env-steps/s of each candidate and the process CPU time (all threads) per env-step in us, each
-    over `repeats` rounds, the order reversed every other round. The CPU time counts the work, not
-    the scheduling: on a machine that other jobs load it moves much less than the rates do."""
+) -> tuple[dict[str, list[float]], dict[str, list[float]], dict[str, list[dict]]]:
+    """env-steps/s of each candidate, the process CPU time (all threads) per env-step in us and its
+    split by thread (`split_by_thread`: the candidate's work threads, the rest, ended threads; us per
+    env-step), each over `repeats` rounds, the order reversed every other round. The CPU time counts
+    the work, not the scheduling: on a machine that other jobs load it moves much less than the
+    rates do."""
     names = list(candidates)
     rates: dict[str, list[float]] = {name: [] for name in names}
     cpu: dict[str, list[float]] = {name: [] for name in names}
+    by_thread: dict[str, list[dict]] = {name: [] for name in names}
     for r in range(repeats):
         for name in names if r % 2 == 0 else names[::-1]:
+            candidate = candidates[name]
+            before = thread_cpu()
             cpu_start = _cpu_seconds()
-            steps, seconds = candidates[name].run()
-            cpu[name].append((_cpu_seconds() - cpu_start) / max(steps, 1) * 1e6)
+            steps, seconds = candidate.run()
+            total = _cpu_seconds() - cpu_start
+            per = 1e6 / max(steps, 1)
+            cpu[name].append(total * per)
             rates[name].append(steps / max(seconds, 1e-12))
+            parts = split_by_thread(before, thread_cpu(), total, getattr(candidate, "work_threads", set()))
+            if parts is not None:
+                by_thread[name].append({key: value * per for key, value in parts.items()})
         if progress:
             progress(f"  round {r + 1}/{repeats}: " + ", ".join(f"{n} {rates[n][-1]:,.0f}" for n in names))
-    return rates, cpu
+    return rates, cpu, by_thread
 
 
 def priming_norm(task: str, steps: int, seed: int):
@@ -98,10 +110,17 @@ def measure_population(
             candidates[f"engine/{threads}"] = Engine(
                 settings.task, population, threads, settings.steps, settings.seed, obs_norm
             )
+        evaluator = candidates[f"engine/{settings.threads[-1]}"].evaluator
+        shape = (evaluator.genome_size, evaluator.obs_dim)
         # the trajectories are the same at every thread count: record them once
         seeds, steps, cpu_split = candidates[f"engine/{settings.threads[-1]}"].record()
         for threads in settings.threads:
             candidates[f"replay/{threads}"] = Replay(settings.task, population, threads, seeds, steps, kwargs)
+        if cpu_split["data_path"]:
+            last = settings.threads[-1]
+            candidates[f"replay-batch/{last}"] = Replay(
+                settings.task, population, last, seeds, steps, kwargs, batch_path=True
+            )
         last = settings.threads[-1]
         counts = {
             "random": count_physics(candidates[f"physics/{last}"]),
@@ -113,14 +132,25 @@ def measure_population(
             )
             candidates["older"] = Older(settings.task, population, settings.slow_steps, settings.seed, obs_norm, dt)
         # each engine between its two physics floors, so that a pair's runs are close in time
-        order = [f"{kind}/{t}" for t in settings.threads for kind in ("physics", "engine", "replay")]
+        order = [f"{kind}/{t}" for t in settings.threads for kind in ("physics", "engine", "replay", "replay-batch")]
+        order = [name for name in order if name in candidates]
         candidates = {name: candidates[name] for name in order + [n for n in candidates if n not in order]}
-        rates, cpu = interleaved(candidates, settings.repeats, progress)
+        rates, cpu, by_thread = interleaved(candidates, settings.repeats, progress)
     finally:
         for candidate in candidates.values():
             candidate.close()
     med = {name: statistics.median(values) for name, values in rates.items()}
     cpu_med = {name: statistics.median(values) for name, values in cpu.items()}
+    thread_med = {
+        name: {key: statistics.median(p[key] for p in parts) for key in parts[0]}
+        for name, parts in by_thread.items()
+        if parts
+    }
+
+    def cpu_paired(x: str, y: str) -> float | None:
+        if x not in cpu or y not in cpu:
+            return None
+        return statistics.median(cx / cy for cx, cy in zip(cpu[x], cpu[y]))
 
     def paired(x: str, y: str) -> float | None:
         """Median over rounds of the ratio within each round: the machine's speed drifts between
@@ -129,6 +159,7 @@ def measure_population(
             return None
         return statistics.median(bx / by for bx, by in zip(rates[x], rates[y]))
 
+    loop = loop_work.measure(settings.task, population, *shape, steps=LOOP_STEPS, seed=settings.seed)
     rows = []
     for threads in settings.threads:
         a, a_same, b = med[f"physics/{threads}"], med[f"replay/{threads}"], med[f"engine/{threads}"]
@@ -155,17 +186,49 @@ def measure_population(
                     "reference": cpu_med.get("reference"),
                     "older": cpu_med.get("older"),
                 },
+                cpu_engine_over_replay=cpu_paired(engine, f"replay/{threads}"),
+                cpu_by_thread={
+                    kind: thread_med.get(f"{kind}/{threads}")
+                    for kind in ("physics", "replay", "engine", "replay-batch")
+                    if f"{kind}/{threads}" in thread_med
+                },
+                batch_path=None
+                if f"replay-batch/{threads}" not in med
+                else {
+                    "rate": med[f"replay-batch/{threads}"],
+                    "cpu_us_per_env_step": cpu_med[f"replay-batch/{threads}"],
+                    "replay_over_batch_rate": paired(f"replay/{threads}", f"replay-batch/{threads}"),
+                },
+                loop_work={
+                    **loop,
+                    "generation_steps": LOOP_STEPS,
+                    # the loop's share of a generation of LOOP_STEPS-step rollouts at this engine rate
+                    "share_first": loop["seconds_first"] / (population * LOOP_STEPS / b),
+                    "share_late": loop["seconds_late"] / (population * LOOP_STEPS / b),
+                },
                 engine_cpu_split=cpu_split,
                 engine_cpu_split_threads=settings.threads[-1],
                 physics_counters=counts,
                 ranges={
                     name: _range(values)
                     for name, values in rates.items()
-                    if name in (f"physics/{threads}", f"replay/{threads}", f"engine/{threads}", "reference", "older")
+                    if name
+                    in (
+                        f"physics/{threads}",
+                        f"replay/{threads}",
+                        f"engine/{threads}",
+                        f"replay-batch/{threads}",
+                        "reference",
+                        "older",
+                    )
                 },
             )
         )
     return rows
+
+
+#: Rollout length of the generation the loop's own work is compared with (the paper's).
+LOOP_STEPS = 1000
 
 
 def _range(values: list[float]) -> list[float]:

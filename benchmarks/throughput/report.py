@@ -57,7 +57,7 @@ def format_report(report: dict) -> str:
         f"gymnasium + numpy: {s['slow_steps']}-step rollouts"
         + ("" if s["force_slow"] else f", P <= {s['slow_max_population']} only"),
         "(a) random actions; (a*) the engine's own actions replayed on the same reset states, i.e. exactly "
-        "(b)'s simulations",
+        "(b)'s simulations; both floors in chunks that the threads take from a queue (no static split)",
         f"{'P':>6} {'thr':>3} {'(a) physics':>11} {'(a*) same':>10} {'(b) engine':>10} {'(c) ref':>8} "
         f"{'(d) older':>9} {'b/a':>5} {'b/a*':>5} {'b/c':>5} {'b/d':>6} {'us/indiv-step':>13}",
     ]
@@ -76,7 +76,31 @@ def format_report(report: dict) -> str:
             f"{row['P']:>6} {row['threads']:>3}  (a) {c['physics']:.2f}  (a*) {c['physics_same_actions']:.2f}  "
             f"(b) {c['engine']:.2f}  (c) {_cpu(c['reference'])}  (d) {_cpu(c['older'])}  "
             f"engine work over its physics: {_over(c['engine'], c['physics_same_actions'])}"
+            + (
+                ""
+                if row.get("cpu_engine_over_replay") is None
+                else f" (median of the per-round ratios {_over(row['cpu_engine_over_replay'], 1.0)})"
+            )
         )
+    lines.append(
+        "the process CPU by thread (us per env-step): in the way's own threads (the engine's lanes, the "
+        "floors' workers) | in every other thread (Taichi's, MuJoCo's, the interpreter's) | threads that ended"
+    )
+    for row in report["rows"]:
+        for kind, parts in (row.get("cpu_by_thread") or {}).items():
+            lines.append(
+                f"{row['P']:>6} {row['threads']:>3}  {kind:<12} {parts['lanes']:.2f} | "
+                f"{parts['outside_lanes']:.2f} | {parts['ended_threads']:.2f}"
+            )
+        batch = row.get("batch_path")
+        if batch:
+            lines.append(
+                f"{row['P']:>6} {row['threads']:>3}  the one-MjData path (mj_rnePostConstraint for cfrc_ext): "
+                f"(a*) on mujoco.batch instead, the same trajectories, {_rate(batch['rate'])} env-steps/s, "
+                f"CPU {batch['cpu_us_per_env_step']:.2f} us: the MjData path costs "
+                f"{_over(row['cpu_us_per_env_step']['physics_same_actions'], batch['cpu_us_per_env_step'])} CPU, "
+                f"rate x{_ratio(batch['replay_over_batch_rate'])}"
+            )
     lines.append(
         "where (b)'s CPU goes (one untimed evaluation, each lane thread's CPU time, us per env-step): "
         "physics | rest of Pool.step (obs, reward, flags) | policy kernel | per-rollout setup (resets, "
@@ -93,6 +117,26 @@ def format_report(report: dict) -> str:
             + " | ".join(f"{split[k]:.2f} ({_share(split[k], physics)})" for k in parts)
             + f"; all but physics {_share(sum(split[k] for k in parts), physics)} of physics"
         )
+        if "gil_held" in split:
+            lane_cpu = split["gil_held"] + split["gil_released"]
+            limit = lane_cpu / max(split["gil_held"], 1e-12)
+            lines.append(
+                f"{row['P']:>6} {row['threads']:>3}  GIL held {split['gil_held']:.2f} us of the lanes' "
+                f"{lane_cpu:.2f} us per env-step ({_share(split['gil_held'], lane_cpu)}; per lane "
+                + ", ".join(f"{g:.1%}" for g in split["gil_share_per_lane"])
+                + f"): one process saturates its GIL at ~{limit:.1f} busy lanes; speed-up bound at "
+                + ", ".join(f"{cores} cores {min(cores, limit):.1f}" for cores in (4, 8, 16, 32, 64))
+                + " (x one lane; more cores need more processes, --processes)"
+            )
+        loop = row.get("loop_work")
+        if loop:
+            lines.append(
+                f"{row['P']:>6} {row['threads']:>3}  the evolve loop's own work per generation (ask, tell, "
+                f"statistics merge, checkpoints with fsync, log): {loop['seconds_first'] * 1e3:.0f} ms at the "
+                f"start, {loop['seconds_late'] * 1e3:.0f} ms with a {loop['late_rows']}-row log = "
+                f"{loop['share_first']:.1%} / {loop['share_late']:.1%} of a {loop['generation_steps']}-step "
+                "generation at (b)'s rate"
+            )
     lines.append(
         "why (a*) costs more than (a): MuJoCo's counters after each env-step (one untimed pass each), "
         "random actions -> the engine's actions"

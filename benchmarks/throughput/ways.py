@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -68,17 +69,33 @@ def network_settings(config, dt: float) -> dict:
 
 
 # -- the four ways ---------------------------------------------------------------------------------
+def chunk_bounds(population: int, threads: int, per_thread: int = 8, smallest: int = 16) -> list[tuple[int, int]]:
+    """The floors' [start, stop) chunks of simulations: about `per_thread` chunks per thread, none
+    smaller than `smallest` simulations (fewer chunks where P is small), as even as can be."""
+    chunks = max(1, min(threads * per_thread, population // smallest))
+    bounds = np.linspace(0, population, chunks + 1).round().astype(int)
+    return [(int(start), int(stop)) for start, stop in zip(bounds[:-1], bounds[1:]) if stop > start]
+
+
 class _SplitPools:
-    """P simulations as the engine's lanes hold them (`engine.evaluate.lane_bounds`): one
-    single-threaded pool per thread, each stepped by its own Python thread (the caller's runs the
-    first). Measured faster than one pool with `threads` native threads, which meet at a barrier on
-    every step (and burn CPU waiting there on a loaded machine), so it is the stricter floor."""
+    """P simulations as chunks of a few dozen, one single-threaded pool each, that `threads` Python
+    threads (the caller's among them) take from a shared queue, each chunk's whole rollout at a time.
+
+    Why not the engine's split (one pool per thread): a thread that never blocks stays on its CPU,
+    and when the CPUs do not run at the same speed (a VM whose host shares a core, frequency
+    steps) the slowest one sets the wall time of a static split. Measured here: the same 256
+    HalfCheetah simulations stepped alone took 51-71 us of CPU per env-step from one second to the
+    next, and in a static two-thread replay one thread needed 40 % more CPU than the other, while the
+    engine's lanes, which hand the GIL back and forth and so migrate between CPUs, stayed even;
+    that is how the engine could beat its own replay (b/a* 1.28). Taking chunks from a queue, the
+    faster CPU does more of them: the floor no schedule of the same simulations can beat (but for the
+    last chunk's tail, 1/(8 x threads) of the work at most), whatever the CPUs do."""
 
     def __init__(self, task: str, population: int, threads: int, kwargs: dict):
         import envs
-        from engine.evaluate import lane_bounds
 
-        self.bounds = lane_bounds(population, threads)
+        self.threads = max(1, min(threads, population))
+        self.bounds = chunk_bounds(population, self.threads)
         self.pools = []
         try:
             for start, stop in self.bounds:
@@ -88,13 +105,27 @@ class _SplitPools:
         except BaseException:
             self.close()
             raise
-        self.executor = ThreadPoolExecutor(len(self.pools) - 1) if len(self.pools) > 1 else None
+        self.executor = ThreadPoolExecutor(self.threads - 1) if self.threads > 1 else None
+        self.work_threads: set[int] = set()
 
     def timed(self, work: Callable[[int], int]) -> tuple[int, float]:
-        """Run work(k) for every pool k in parallel; (total env-steps, seconds)."""
+        """Run work(k) for every chunk k, the threads taking chunks in turn; (env-steps, seconds)."""
+        chunks = iter(range(len(self.pools)))
+        lock = threading.Lock()
+
+        def drain() -> int:
+            self.work_threads.add(threading.get_native_id())
+            env_steps = 0
+            while True:
+                with lock:
+                    k = next(chunks, None)
+                if k is None:
+                    return env_steps
+                env_steps += work(k)
+
         start = time.perf_counter()
-        futures = [self.executor.submit(work, k) for k in range(1, len(self.pools))]
-        env_steps = work(0)
+        futures = [self.executor.submit(drain) for _ in range(self.threads - 1)] if self.executor else []
+        env_steps = drain()
         env_steps += sum(future.result() for future in futures)
         return env_steps, time.perf_counter() - start
 
@@ -154,6 +185,10 @@ class Physics:
         batches = [rng.uniform(low, high, (population, pool.act_dim)) for _ in range(ACTION_BATCHES)]
         self.actions = [[np.ascontiguousarray(b[start:stop]) for b in batches] for start, stop in self.split.bounds]
 
+    @property
+    def work_threads(self) -> set[int]:
+        return self.split.work_threads
+
     def run(self, counters: list | None = None) -> tuple[int, float]:
         for (start, stop), pool in zip(self.split.bounds, self.split.pools):
             pool.reset(np.arange(start, stop) + self.seed)
@@ -187,6 +222,16 @@ class Engine:
         rng = np.random.default_rng([seed, population, 0xB])
         self.genomes = rng.uniform(-1.0, 1.0, (population, self.evaluator.genome_size))
         self.obs_norm = obs_norm
+        self.work_threads: set[int] = set()
+        for lane in self.evaluator.lanes:
+            lane.run = self._noting_thread(lane.run)
+
+    def _noting_thread(self, run):
+        def noted(*args, **kwargs):
+            self.work_threads.add(threading.get_native_id())
+            return run(*args, **kwargs)
+
+        return noted
 
     def run(self) -> tuple[int, float]:
         start = time.perf_counter()
@@ -200,12 +245,19 @@ class Engine:
         physics (the backend's step), in the rest of `Pool.step` (observations, rewards, flags), in
         the policy kernel, in the once-per-rollout setup (env resets with Gymnasium's seeding,
         genome loading, W0 draws; it shrinks with the rollout length) and in everything else
-        (normalization, statistics, bookkeeping), summed over the lanes."""
+        (normalization, statistics, bookkeeping), summed over the lanes; and the part of the lanes'
+        time that holds the GIL (all but MuJoCo's own stepping, which releases it: `mj_step` and
+        `mj_rnePostConstraint` on the one-MjData-per-simulation path, the batch's step otherwise),
+        in all and per lane as a share of the lane's time."""
+        import mujoco
+
         from engine.evaluate import _ENV_STREAM, rollout_seeds
+        from envs.simulators import DataSimulations
 
         lanes = self.evaluator.lanes
         records: list[list] = [[] for _ in lanes]
-        clocks = [dict(physics=0.0, pool=0.0, kernel=0.0, setup=0.0, lane=0.0) for _ in lanes]
+        clocks = [dict(physics=0.0, pool=0.0, kernel=0.0, setup=0.0, lane=0.0, native=0.0) for _ in lanes]
+        by_thread: dict[int, dict] = {}
 
         def clocked(fn, clock, key):
             def timed(*args, **kwargs):
@@ -217,6 +269,22 @@ class Engine:
 
             return timed
 
+        def native(fn):
+            """A MuJoCo call timed into the clock of the lane whose thread makes it."""
+
+            def timed(*args, **kwargs):
+                start = time.thread_time()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    clock = by_thread.get(threading.get_ident())
+                    if clock is not None:
+                        clock["native"] += time.thread_time() - start
+
+            return timed
+
+        data_path = any(isinstance(lane.pool.sims, DataSimulations) for lane in lanes)
+        saved = []
         for lane, record, clock in zip(lanes, records, clocks):
             pool_step = clocked(lane.pool.step, clock, "pool")
 
@@ -224,6 +292,11 @@ class Engine:
                 _record.append((np.array(actions, np.float32), None if ids is None else np.array(ids)))
                 return _step(actions, ids)
 
+            def run(*args, _run=lane.run, _clock=clock, **kwargs):
+                by_thread[threading.get_ident()] = _clock
+                return _run(*args, **kwargs)
+
+            saved.append(lane.run)
             # instance attributes shadowing the methods, removed below
             lane.pool.step = step
             lane.pool.sims.step = clocked(lane.pool.sims.step, clock, "physics")
@@ -231,25 +304,40 @@ class Engine:
             lane.pool.reset = clocked(lane.pool.reset, clock, "setup")
             lane.policy.reset = clocked(lane.policy.reset, clock, "setup")
             lane.policy.set_genomes = clocked(lane.policy.set_genomes, clock, "setup")
-            lane.run = clocked(lane.run, clock, "lane")
+            lane.run = clocked(run, clock, "lane")
+        mj_step, mj_rne = mujoco.mj_step, mujoco.mj_rnePostConstraint
+        if data_path:  # looked up on the module at each call by envs.simulators
+            mujoco.mj_step, mujoco.mj_rnePostConstraint = native(mj_step), native(mj_rne)
         try:
+            wall_start = time.perf_counter()
             result_steps, _ = self.run()
+            wall = time.perf_counter() - wall_start
         finally:
-            for lane in lanes:
-                del lane.pool.step, lane.pool.sims.step, lane.policy.step, lane.run
+            mujoco.mj_step, mujoco.mj_rnePostConstraint = mj_step, mj_rne
+            for lane, run in zip(lanes, saved):
+                del lane.pool.step, lane.pool.sims.step, lane.policy.step
                 del lane.pool.reset, lane.policy.reset, lane.policy.set_genomes
+                lane.run = run
         per = 1e6 / max(result_steps, 1)
         physics = sum(c["physics"] for c in clocks)
         pool_rest = sum(c["pool"] for c in clocks) - physics
         kernel = sum(c["kernel"] for c in clocks)
         setup = sum(c["setup"] for c in clocks)
         other = sum(c["lane"] for c in clocks) - physics - pool_rest - kernel - setup
+        # the batch's step releases the GIL for all of sims.step but a few Python lines
+        released = [c["native"] if data_path else c["physics"] for c in clocks]
+        gil = [c["lane"] - r for c, r in zip(clocks, released)]
         cpu_split = {
             "physics": physics * per,
             "pool_obs_reward": pool_rest * per,
             "kernel": kernel * per,
             "setup": setup * per,
             "engine_rest": other * per,
+            "gil_held": sum(gil) * per,
+            "gil_released": sum(released) * per,
+            "gil_share_per_lane": [g / max(c["lane"], 1e-12) for g, c in zip(gil, clocks)],
+            "lane_wall_share": [c["lane"] / max(wall, 1e-12) for c in clocks],
+            "data_path": data_path,
         }
         steps = []
         for t in range(max(len(record) for record in records)):
@@ -273,8 +361,26 @@ class Replay:
     applied (recorded from one evaluation) written to the controls and stepped, nothing else; bit
     for bit the same trajectories, so b/a* is the cost of everything but the physics."""
 
-    def __init__(self, task: str, population: int, threads: int, seeds: np.ndarray, steps: list, kwargs: dict):
+    def __init__(
+        self,
+        task: str,
+        population: int,
+        threads: int,
+        seeds: np.ndarray,
+        steps: list,
+        kwargs: dict,
+        batch_path: bool = False,
+    ):
         self.split = _SplitPools(task, population, threads, kwargs)
+        if batch_path:
+            # the same trajectories on mujoco.batch, without the mj_rnePostConstraint that makes a
+            # task (Ant) take the one-MjData path: what that path costs, exactly (cfrc_ext, which
+            # feeds nothing back into the physics, is left uncomputed here)
+            from envs.simulators import BatchSimulations
+
+            for pool in self.split.pools:
+                pool.sims.close()
+                pool.sims = BatchSimulations(pool.models, pool.num_envs, 1)
         self.seeds = seeds
         self.steps = [[] for _ in self.split.pools]  # per pool: (actions, local ids or None)
         for actions, ids in steps:
@@ -286,6 +392,10 @@ class Replay:
                 if hi > lo:
                     local = ids[lo:hi] - start
                     self.steps[k].append((actions[lo:hi], None if len(local) == stop - start else local))
+
+    @property
+    def work_threads(self) -> set[int]:
+        return self.split.work_threads
 
     def run(self, counters: list | None = None) -> tuple[int, float]:
         for (start, stop), pool in zip(self.split.bounds, self.split.pools):

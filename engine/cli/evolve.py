@@ -247,6 +247,12 @@ def register(cli: click.Group) -> None:
         type=int,
         help="Ray actors, each with --threads threads (1 when 0) [default: the cluster's CPUs / threads per worker].",
     )
+    @click.option(
+        "--processes",
+        type=click.IntRange(min=1),
+        help="Local backend: worker processes sharing --threads lanes (the log is the same for any number) "
+        "[default: 1 up to 8 lanes, then one per 8: past that one process's GIL, not its cores, sets the pace].",
+    )
     def evolve(
         task,
         condition,
@@ -274,6 +280,7 @@ def register(cli: click.Group) -> None:
         backend_name,
         ray_address,
         workers,
+        processes,
     ):
         """Evolve a population of controllers (with no options: the built-in default, Swimmer HAN E)."""
         from engine import config as cfg
@@ -312,8 +319,14 @@ def register(cli: click.Group) -> None:
             fail(str(error))
         if backend_name == "ray" and not grid:
             isolate_private_ray(ray_address)
+        if processes is not None and backend_name != "local":
+            fail("--processes is for the local backend; on Ray, --workers sets the processes")
         backend = _backend_for(backend_name, ray_address, workers, grid)
-        if backend is not None and not resume:
+        if backend is None and processes is not None and not grid:
+            from engine.backends import LocalBackend
+
+            backend = LocalBackend(processes=processes)
+        if backend is not None and backend.name == "ray" and not resume:
             config = _ray_shards(config, backend, config_file, assignments)
         if grid:
             from engine.grid import parse_list, run_grid
@@ -353,7 +366,9 @@ def register(cli: click.Group) -> None:
                 f"{config.strategy.name} population {config.strategy.population} x {config.repeats} repeats, "
                 f"{config.task.steps} steps, {config.generations} generations"
             )
-        if backend is not None and not quiet:
+        if backend is not None and backend.name == "local" and not quiet:
+            click.echo(f"local: {processes} worker processes sharing the lanes of --threads")
+        if backend is not None and backend.name == "ray" and not quiet:
             nodes, threads = backend.cluster_nodes(), config.threads or 1
             workers = min(backend.planned_workers(threads), config.backend.shards)
             click.echo(

@@ -58,8 +58,21 @@ def test_bench_command_writes_the_report_as_json(tmp_path):
         for key in ("reference", "older", "b_over_c", "b_over_d"):
             assert (isinstance(row[key], float) and row[key] > 0) if slow else row[key] is None, (key, row)
         split = row["engine_cpu_split"]
-        assert set(split) == {"physics", "pool_obs_reward", "kernel", "setup", "engine_rest"}
+        assert {"physics", "pool_obs_reward", "kernel", "setup", "engine_rest", "gil_held", "gil_released"} <= set(
+            split
+        )
         assert split["physics"] > 0 and split["kernel"] > 0 and split["setup"] > 0, split
+        # the lanes' time is all either GIL-held or MuJoCo's own stepping
+        assert split["gil_held"] > 0 and split["gil_released"] > 0, split
+        assert all(0 < share < 1 for share in split["gil_share_per_lane"]), split
+        if sys.platform == "linux":  # the process CPU split by thread (from /proc)
+            for kind in ("physics", "replay", "engine"):
+                parts = row["cpu_by_thread"][kind]
+                # /proc counts in ticks of 10 ms: a 4-step rollout may show none in a thread
+                assert set(parts) == {"lanes", "outside_lanes", "ended_threads"}, parts
+                assert min(parts.values()) >= 0 and sum(parts.values()) > 0, (kind, parts)
+        loop = row["loop_work"]
+        assert loop["seconds_first"] > 0 and loop["seconds_late"] > 0 and loop["late_rows"] == 1000, loop
         counters = row["physics_counters"]
         assert set(counters) == {"random", "engine"} and all(c["nefc"] >= 0 for c in counters.values())
     assert [m["P"] for m in report["memory"]] == [4, 6] and all(m["peak_rss_mib"] > 0 for m in report["memory"])
