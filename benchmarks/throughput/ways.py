@@ -151,9 +151,13 @@ class _Counters:
         self.samples = 0
 
     def add(self, sims, ids) -> None:
+        datas = getattr(sims, "_datas", None)  # the one-MjData path: scalars, read from each MjData
         for name in PHYSICS_COUNTERS:
-            values = sims.array(name)
-            values = values[:, 0] if values.ndim == 2 else values
+            if datas is not None:
+                values = np.array([np.ravel(getattr(d, name))[0] for d in datas], float)
+            else:
+                values = sims.array(name)
+                values = values[:, 0] if values.ndim == 2 else values
             self.sums[name] += float(values.sum() if ids is None else values[ids].sum())
         self.samples += sims.num_envs if ids is None else len(ids)
 
