@@ -57,6 +57,15 @@ def _die_with_parent() -> None:
         pass
 
 
+def _reply(connection, message) -> bool:
+    """Send to the driver; False when it is gone (it stopped the run: the worker ends quietly)."""
+    try:
+        connection.send(message)
+    except OSError:  # BrokenPipeError and the like
+        return False
+    return True
+
+
 def _worker(connection, config_dict: dict, threads: int) -> None:
     """A worker's life: build evaluators on demand, answer evaluations until the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -72,14 +81,16 @@ def _worker(connection, config_dict: dict, threads: int) -> None:
         while True:
             try:
                 message = connection.recv()
-            except EOFError:
+            except (EOFError, OSError):
                 return
             if message is None:
                 return
             try:
                 if isinstance(message, int):  # build an evaluator for blocks of that many individuals
-                    evaluators.setdefault(message, Evaluator(config, message, threads=threads))
-                    connection.send(("ok", None))
+                    if message not in evaluators:
+                        evaluators[message] = Evaluator(config, message, threads=threads)
+                    if not _reply(connection, ("ok", None)):
+                        return
                     continue
                 genomes, generation, norm_state, individuals = message
                 n = len(genomes)
@@ -87,9 +98,11 @@ def _worker(connection, config_dict: dict, threads: int) -> None:
                     evaluators[n] = Evaluator(config, n, threads=threads)
                 norm = RunningNorm(len(norm_state["mean"]))
                 norm.load_state_dict(norm_state)
-                connection.send(("ok", evaluators[n].simulate(genomes, generation, norm, individuals)))
-            except BaseException as error:  # reported to the driver, which stops the run in one line
-                connection.send(("error", f"{type(error).__name__}: {error}"))
+                answer = ("ok", evaluators[n].simulate(genomes, generation, norm, individuals))
+            except Exception as error:  # reported to the driver, which stops the run in one line
+                answer = ("error", f"{type(error).__name__}: {error}")
+            if not _reply(connection, answer):
+                return
     finally:
         for evaluator in evaluators.values():
             evaluator.close()
