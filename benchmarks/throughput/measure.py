@@ -93,8 +93,28 @@ def priming_norm(task: str, steps: int, seed: int):
         evaluator.close()
 
 
+def evolved_population(run_dir: str, task: str):
+    """(genomes, observation statistics) of a run folder's latest checkpoint; ValueError (one line)
+    where the run is not of `task` or of condition E's genome."""
+    from engine import runs
+    from engine.checkpoint import load_checkpoint
+
+    folder = Path(run_dir)
+    config = runs.read_config(folder)
+    if config.task.id != task:
+        raise ValueError(f"a run of {config.task.id}, not of --task {task}")
+    arrays, _ = load_checkpoint(folder / runs.LATEST)
+    genomes = np.asarray(arrays["population"], np.float64)
+    return genomes, runs.obs_norm_from(arrays, len(arrays["obs_norm/mean"]))
+
+
 def measure_population(
-    settings: Settings, population: int, obs_norm, dt: float, progress: Callable[[str], None] | None = None
+    settings: Settings,
+    population: int,
+    obs_norm,
+    dt: float,
+    progress: Callable[[str], None] | None = None,
+    genomes: np.ndarray | None = None,
 ) -> list[dict]:
     """One row per thread count: medians of (a)-(d) and their paired ratios."""
     from engine import config as cfg
@@ -108,7 +128,7 @@ def measure_population(
                 settings.task, population, threads, settings.steps, settings.seed, kwargs
             )
             candidates[f"engine/{threads}"] = Engine(
-                settings.task, population, threads, settings.steps, settings.seed, obs_norm
+                settings.task, population, threads, settings.steps, settings.seed, obs_norm, genomes
             )
         evaluator = candidates[f"engine/{settings.threads[-1]}"].evaluator
         shape = (evaluator.genome_size, evaluator.obs_dim)
@@ -306,11 +326,16 @@ def run(settings: Settings, progress: Callable[[str], None] | None = None) -> di
     if not kernels.is_initialized():
         kernels.init(threads=max(settings.threads))
     obs_norm, dt = priming_norm(settings.task, settings.steps, settings.seed)
+    genomes = None
+    if settings.genomes_from:
+        genomes, obs_norm = evolved_population(settings.genomes_from, settings.task)
+        if any(population != len(genomes) for population in settings.populations):
+            raise ValueError(f"it holds {len(genomes)} genomes; use --populations {len(genomes)}")
     rows = []
     for population in settings.populations:
         if progress:
             progress(f"P = {population}")
-        rows.extend(measure_population(settings, population, obs_norm, dt, progress))
+        rows.extend(measure_population(settings, population, obs_norm, dt, progress, genomes))
     memory = []
     if settings.memory:
         for population in settings.populations:

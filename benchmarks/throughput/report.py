@@ -17,6 +17,8 @@ def command_line(settings: Settings) -> str:
     for name in ("steps", "slow_steps", "repeats", "slow_max_population"):
         if getattr(settings, name) != getattr(default, name):
             parts.append(f"--{name.replace('_', '-')} {getattr(settings, name)}")
+    if settings.genomes_from:
+        parts.append(f"--genomes-from {settings.genomes_from}")
     for flag, on in (
         ("--force-slow", settings.force_slow),
         ("--no-memory", not settings.memory),
@@ -58,6 +60,12 @@ def format_report(report: dict) -> str:
         + ("" if s["force_slow"] else f", P <= {s['slow_max_population']} only"),
         "(a) random actions; (a*) the engine's own actions replayed on the same reset states, i.e. exactly "
         "(b)'s simulations; both floors in chunks that the threads take from a queue (no static split)",
+        "(b) evaluates "
+        + (
+            f"the evolved population of {s['genomes_from']} (its latest checkpoint, its observation statistics)"
+            if s.get("genomes_from")
+            else "U(-1, 1) genomes (the initial distribution)"
+        ),
         f"{'P':>6} {'thr':>3} {'(a) physics':>11} {'(a*) same':>10} {'(b) engine':>10} {'(c) ref':>8} "
         f"{'(d) older':>9} {'b/a':>5} {'b/a*':>5} {'b/c':>5} {'b/d':>6} {'us/indiv-step':>13}",
     ]

@@ -41,3 +41,6 @@ class Settings:
     startup: bool = True
     """Measure the start-up time of `run.py evolve`."""
     seed: int = 0
+    genomes_from: str | None = None
+    """A run folder: (b) evaluates its latest population with its observation statistics (evolved
+    controllers, whose trajectories cost what a real run's do) instead of U(-1, 1) genomes."""

@@ -69,9 +69,11 @@ def network_settings(config, dt: float) -> dict:
 
 
 # -- the four ways ---------------------------------------------------------------------------------
-def chunk_bounds(population: int, threads: int, per_thread: int = 8, smallest: int = 16) -> list[tuple[int, int]]:
+def chunk_bounds(population: int, threads: int, per_thread: int = 4, smallest: int = 32) -> list[tuple[int, int]]:
     """The floors' [start, stop) chunks of simulations: about `per_thread` chunks per thread, none
-    smaller than `smallest` simulations (fewer chunks where P is small), as even as can be."""
+    smaller than `smallest` simulations (fewer chunks where P is small), as even as can be. Not
+    finer: every pool step has a fixed cost, larger on the one-MjData path (Ant: with 16-simulation
+    chunks the floor's CPU per env-step came out 0.6 % above the engine's own)."""
     chunks = max(1, min(threads * per_thread, population // smallest))
     bounds = np.linspace(0, population, chunks + 1).round().astype(int)
     return [(int(start), int(stop)) for start, stop in zip(bounds[:-1], bounds[1:]) if stop > start]
@@ -89,7 +91,7 @@ class _SplitPools:
     engine's lanes, which hand the GIL back and forth and so migrate between CPUs, stayed even;
     that is how the engine could beat its own replay (b/a* 1.28). Taking chunks from a queue, the
     faster CPU does more of them: the floor no schedule of the same simulations can beat (but for the
-    last chunk's tail, 1/(8 x threads) of the work at most), whatever the CPUs do."""
+    last chunk's tail, 1/(4 x threads) of the work at most), whatever the CPUs do."""
 
     def __init__(self, task: str, population: int, threads: int, kwargs: dict):
         import envs
@@ -218,13 +220,24 @@ class Engine:
 
     GENERATION = 1
 
-    def __init__(self, task: str, population: int, threads: int, steps: int, seed: int, obs_norm):
+    def __init__(
+        self,
+        task: str,
+        population: int,
+        threads: int,
+        steps: int,
+        seed: int,
+        obs_norm,
+        genomes: np.ndarray | None = None,
+    ):
         from engine.evaluate import Evaluator
 
         self.config = engine_config(task, population, threads, steps, seed)
         self.evaluator = Evaluator(self.config, population, threads=threads)
-        rng = np.random.default_rng([seed, population, 0xB])
-        self.genomes = rng.uniform(-1.0, 1.0, (population, self.evaluator.genome_size))
+        if genomes is None:
+            rng = np.random.default_rng([seed, population, 0xB])
+            genomes = rng.uniform(-1.0, 1.0, (population, self.evaluator.genome_size))
+        self.genomes = genomes
         self.obs_norm = obs_norm
         self.work_threads: set[int] = set()
         for lane in self.evaluator.lanes:

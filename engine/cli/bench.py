@@ -52,6 +52,13 @@ def _throughput_options(command):
         click.option("--no-memory", is_flag=True, help="Skip the per-P peak-memory processes."),
         click.option("--no-startup", is_flag=True, help="Skip the `run.py evolve` start-up timing."),
         click.option(
+            "--genomes-from",
+            type=click.Path(exists=True, file_okay=False),
+            default=None,
+            help="A run folder (condition E of --task): (b) evaluates its latest population with its "
+            "observation statistics, i.e. evolved controllers, instead of U(-1, 1) genomes.",
+        ),
+        click.option(
             "--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON."
         ),
     ]
@@ -71,6 +78,7 @@ def _run_throughput(
     force_slow,
     no_memory,
     no_startup,
+    genomes_from,
     json_path,
 ) -> None:
     import envs
@@ -90,8 +98,14 @@ def _run_throughput(
         force_slow=force_slow,
         memory=not no_memory,
         startup=not no_startup,
+        genomes_from=genomes_from,
     )
-    report = tp.run(settings, progress=lambda line: click.echo(line, err=True))
+    try:
+        report = tp.run(settings, progress=lambda line: click.echo(line, err=True))
+    except Exception as error:  # a folder that is no run of --task, or holds no checkpoint: one line
+        if genomes_from is None:
+            raise
+        fail(f"--genomes-from {genomes_from}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
     click.echo(tp.format_report(report))
     if json_path is not None:
         try:

@@ -132,3 +132,36 @@ def test_physics_counters_are_mujocos_own():
     for name, total in sums.items():
         assert counts[name] == pytest.approx(total / 90), name
     assert counts["ncon"] > 0  # the cheetah touches the floor
+
+
+@pytest.mark.slow
+def test_bench_evaluates_an_evolved_population(tmp_path):
+    """--genomes-from: (b) rolls out a run's latest population with its observation statistics;
+    a folder of another task or population size is refused in one line."""
+    from engine import config as cfg
+    from engine.evolve import evolve
+
+    run = tmp_path / "run"
+    config = cfg.resolve(
+        task="Swimmer-v5",
+        condition="E",
+        options={"generations": 2, "repeats": 1, "threads": 1, "strategy": {"population": 4}, "task": {"steps": 20}},
+    )
+    evolve(config, run)
+    base = [sys.executable, "run.py", "bench", "--task", "Swimmer-v5", "--threads", "1", "--steps", "4"]
+    base += ["--repeats", "1", "--slow-max-population", "1", "--no-memory", "--no-startup", "--genomes-from", str(run)]
+    path = tmp_path / "report.json"
+    out = subprocess.run([*base, "--populations", "4", "--json", str(path)], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert f"the evolved population of {run}" in out.stdout
+    report = json.loads(path.read_text())
+    assert report["settings"]["genomes_from"] == str(run) and report["rows"][0]["engine"] > 0
+    refusals = (
+        (["--populations", "6"], "holds 4 genomes"),
+        (["--populations", "4", "--task", "Hopper-v5"], "a run of"),
+    )
+    for extra, expected in refusals:
+        command = [*base, *extra]
+        bad = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+        lines = bad.stderr.strip().splitlines()
+        assert bad.returncode == 2 and len(lines) == 1 and expected in lines[0], bad.stderr
