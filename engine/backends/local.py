@@ -45,7 +45,6 @@ class LocalBackend(Backend):
         wanted = self.processes or worker_processes.auto_processes(threads)
         # a process needs a block of individuals, in the smallest shard too
         processes = max(1, min(wanted, min(stop - start for start, stop in self.ranges)))
-        self.processes_used, self.threads_used = processes, max(threads, processes)
         if processes == 1:
             for size in sorted({stop - start for start, stop in self.ranges}, reverse=True):
                 self._evaluators[size] = Evaluator(config, size, threads)
@@ -59,7 +58,7 @@ class LocalBackend(Backend):
         self._pool = worker_processes.ProcessPool(
             config,
             processes,
-            self.threads_used,
+            max(threads, processes),
             SimpleNamespace(repeats=config.repeats, obs_dim=shape.obs_dim),
             shard_sizes=[stop - start for start, stop in self.ranges],
         )
