@@ -135,6 +135,17 @@ def to_dict(config) -> dict:
     return dataclasses.asdict(config)
 
 
+def differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """The dotted keys ('policy.window') whose values differ between two nested dicts, sorted."""
+    out = []
+    for key in sorted(set(a) | set(b)):
+        if isinstance(a.get(key), dict) and isinstance(b.get(key), dict):
+            out.extend(differing_keys(a[key], b[key], f"{prefix}{key}."))
+        elif a.get(key) != b.get(key):
+            out.append(f"{prefix}{key}")
+    return out
+
+
 def _coerce(key: str, value: Any, kind: Any) -> Any:
     """Check one value against its declared type (ints accept integral floats from TOML/CLI)."""
     if kind is bool:

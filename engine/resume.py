@@ -56,15 +56,15 @@ def stored_settings(config: cfg.EvolveConfig) -> dict:
     return jsonable(data)
 
 
-def _differences(old: dict, new: dict, prefix: str = "") -> list[str]:
-    found = []
-    for key in sorted(set(old) | set(new)):
-        a, b = old.get(key), new.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
-            found += _differences(a, b, f"{prefix}{key}.")
-        elif a != b:
-            found.append(f"{prefix}{key}: {a!r} -> {b!r}")
-    return found
+def _changes(old: dict, new: dict) -> list[str]:
+    """'key: old -> new' for each differing dotted key."""
+
+    def value(data: dict, key: str):
+        for part in key.split("."):
+            data = data.get(part) if isinstance(data, dict) else None
+        return data
+
+    return [f"{key}: {value(old, key)!r} -> {value(new, key)!r}" for key in cfg.differing_keys(old, new)]
 
 
 def restore(out: Path, config: cfg.EvolveConfig, shape: sizing.RunShape, strategy, notes) -> Start:
@@ -90,7 +90,7 @@ def restore(out: Path, config: cfg.EvolveConfig, shape: sizing.RunShape, strateg
         raise RunFolderError(f"{latest}.npz does not fit this run ({error}); restore it, {redo}") from None
     stored = meta.get("config")
     if stored is not None:
-        changed = _differences(stored, stored_settings(config))
+        changed = _changes(stored, stored_settings(config))
         if changed:
             raise RunFolderError(
                 f"{out / 'config.json'} differs from the config its checkpoint was made with "

@@ -316,22 +316,12 @@ def check_cell_folder(cell: Cell) -> None:
     stored = cfg.to_dict(runs.read_config(cell.path))
     planned = cfg.to_dict(cell.config)
     stored.pop("generations"), planned.pop("generations")
-    differing = sorted(_differences(stored, planned))
+    differing = cfg.differing_keys(stored, planned)
     if differing:
         raise SuiteError(
             f"{cell.path} holds a run with other settings ({', '.join(differing)}) than the spec asks for; "
             "use another --out or the spec and --scale it was made with"
         )
-
-
-def _differences(a: dict, b: dict, prefix: str = "") -> list[str]:
-    out = []
-    for key in sorted(set(a) | set(b)):
-        if isinstance(a.get(key), dict) and isinstance(b.get(key), dict):
-            out.extend(_differences(a[key], b[key], f"{prefix}{key}."))
-        elif a.get(key) != b.get(key):
-            out.append(f"{prefix}{key}")
-    return out
 
 
 def write_index(out: Path, suite: Suite, cells: list[Cell], scale: Scale, spec_path: Path | None) -> None:

@@ -245,25 +245,70 @@ def test_render(runs, tmp_path):
     assert ".gif" in one_line_error("render", runs["cheetah"], "--out", tmp_path / "x.png")
 
 
-def test_grid_report_reads_a_suite_over_window_and_hebb_hz(tmp_path):
+def _run_spec(tmp_path, name: str, controllers: str, axes: str = ""):
     from engine import suite as st
 
-    spec = tmp_path / "grid.toml"
+    spec = tmp_path / f"{name}.toml"
     spec.write_text(
-        'tasks = ["HalfCheetah-v5"]\ncontrollers = ["E"]\nseeds = 1\nset = ["threads=1"]\n'
-        "[budget]\ngenerations = 2\npopulation = 6\nrepeats = 1\nsteps = 40\n"
-        '[axes]\n"policy.window" = [1, 10]\n"policy.hebb_hz" = [5]\n'
+        f'tasks = ["HalfCheetah-v5"]\ncontrollers = {controllers}\nseeds = 1\nset = ["threads=1"]\n'
+        "[budget]\ngenerations = 2\npopulation = 6\nrepeats = 1\nsteps = 40\n" + axes
     )
     parsed = st.load_spec(spec)
-    cells = st.plan(parsed, tmp_path / "suite")
-    st.write_index(tmp_path / "suite", parsed, cells, st.Scale(), spec)
+    cells = st.plan(parsed, tmp_path / name)
+    st.write_index(tmp_path / name, parsed, cells, st.Scale(), spec)
     st.run_suite(cells)
+    return cells
+
+
+def test_grid_report_reads_a_suite_over_window_and_hebb_hz(tmp_path):
+    cells = _run_spec(tmp_path, "suite", '["E"]', '[axes]\n"policy.window" = [1, 10]\n"policy.hebb_hz" = [5]\n')
     ok("grid-report", tmp_path / "suite", "--members", "1", "--rollouts", "2", "--seconds", "1", "--threads", "1")
     s = check_outputs(tmp_path / "suite" / "report", "summary.json")
     assert s["windows"] == [1, 10] and s["hebb_hz"] == [5.0] and s["fitness_statistic"] == "final"
     assert [row["paper_fraction_fixed_point"] for row in s["table"]] == [0.644, 0.944]
     finals = [json.loads((c.path / "log.jsonl").read_text().splitlines()[-1])["best_fitness"] for c in cells]
     assert s["fitness"] == [[pytest.approx(finals[0])], [pytest.approx(finals[1])]]
+
+
+def test_grid_report_reads_a_suite_of_conditions_as_their_window_and_frequency(tmp_path):
+    """Conditions B and E are M 1 at f_hebb = f_NN and M 10 at f_NN / 4: the same runs as those axes."""
+    cells = _run_spec(tmp_path, "conditions", '["B", "E"]')
+    axes = _run_spec(
+        tmp_path,
+        "axes",
+        '["E"]',
+        '[axes]\n"policy.window" = [1, 10]\n"policy.hebb_hz" = [20, 5]\n',
+    )
+    timings = ("wall_s", "env_steps_per_s", "eta_s")
+
+    def records(cell):
+        return [
+            {k: v for k, v in json.loads(line).items() if k not in timings}
+            for line in (cell.path / "log.jsonl").read_text().splitlines()
+        ]
+
+    by_condition = {c.controller: records(c) for c in cells}
+    by_axes = {(dict(c.axes)["policy.window"], dict(c.axes)["policy.hebb_hz"]): records(c) for c in axes}
+    assert by_condition["B"] == by_axes[1, 20] and by_condition["E"] == by_axes[10, 5]
+    assert by_condition["B"] != by_condition["E"]
+    ok("grid-report", tmp_path / "conditions", "--members", "1", "--rollouts", "2", "--seconds", "1", "--threads", "1")
+    s = check_outputs(tmp_path / "conditions" / "report", "summary.json")
+    assert s["windows"] == [1, 10] and s["hebb_hz"] == [5.0, 20.0]
+    assert [(row["window"], row["hebb_hz"]) for row in s["table"]] == [(1, 20.0), (10, 5.0)]
+    # each cell's verdicts stay in its folder: the report is remade once the checkpoints are gone
+    import shutil
+
+    for cell in cells:
+        shutil.rmtree(cell.path / "checkpoints")
+    ok("grid-report", tmp_path / "conditions", "--members", "1", "--rollouts", "2", "--seconds", "1", "--threads", "1")
+    again = check_outputs(tmp_path / "conditions" / "report", "summary.json")
+    assert again["table"] == s["table"] and again["fraction_fixed_point"] == s["fraction_fixed_point"]
+
+
+def test_grid_report_refuses_a_suite_of_conditions_that_differ_elsewhere(tmp_path):
+    _run_spec(tmp_path, "mixed", '["A", "B"]')
+    line = one_line_error("grid-report", tmp_path / "mixed", "--members", "1", "--rollouts", "2")
+    assert "policy.normalization" in line and "M x f_hebb" in line
 
 
 def test_morph_aggregates_over_runs(runs, tmp_path):

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from engine import deploy as dep
-from engine.files import read_json
+from engine.files import decode, jsonable, read_json, write_json
 
 from .. import figures as figs
 from ..dynamics import (
@@ -29,25 +29,58 @@ FITNESS = ("final", "best-so-far")
 
 
 def _suite_cells(grid_dir: Path) -> list[dict]:
-    """The cells of a suite whose axes are policy.window and policy.hebb_hz."""
+    """The started cells of a suite over M x f_hebb: its axes policy.window and policy.hebb_hz, or its
+    controllers when they differ only there (conditions B, C, D, E are M 1/10 x tau 1/4)."""
     cells = []
     for cell in read_json(grid_dir / "suite.json")["cells"]:
-        axes = cell["axes"]
-        if "policy.window" not in axes or "policy.hebb_hz" not in axes:
-            raise AnalysisError(f"{str(grid_dir)!r} is a suite without the axes policy.window and policy.hebb_hz")
         run_dir = grid_dir / cell["path"]
         if (run_dir / "config.json").exists():
-            cells.append(
-                {
-                    "window": int(axes["policy.window"]),
-                    "hebb_hz": float(axes["policy.hebb_hz"]),
-                    "seed": cell["seed"],
-                    "run_dir": run_dir,
-                }
-            )
+            cells.append({"axes": cell["axes"], "seed": cell["seed"], "run_dir": run_dir})
     if not cells:
         raise AnalysisError(f"no cell of the suite {str(grid_dir)!r} has started")
-    return cells
+    if all("policy.window" in c["axes"] and "policy.hebb_hz" in c["axes"] for c in cells):
+        return [
+            {
+                "window": int(c["axes"]["policy.window"]),
+                "hebb_hz": float(c["axes"]["policy.hebb_hz"]),
+                "seed": c["seed"],
+                "run_dir": c["run_dir"],
+            }
+            for c in cells
+        ]
+    return _cells_from_configs(grid_dir, cells)
+
+
+def _cells_from_configs(grid_dir: Path, cells: list[dict]) -> list[dict]:
+    """Window and f_hebb read from each cell's run config; every other setting must agree across cells."""
+    from engine import config as cfg
+    from engine import runs
+
+    out, reference = [], None
+    for cell in cells:
+        config = runs.read_config(cell["run_dir"])
+        tau = cfg.update_every(config.policy, dep.task_dt(config.task.id, dict(config.task.kwargs)))
+        f_nn = 1.0 / dep.task_dt(config.task.id, dict(config.task.kwargs))
+        rest = cfg.to_dict(config)
+        rest.pop("seed"), rest.pop("condition", None), rest.pop("provenance", None), rest.pop("generations", None)
+        for key in ("window", "update_every", "hebb_hz"):
+            rest["policy"].pop(key)
+        if reference is None:
+            reference = rest
+        elif differing := cfg.differing_keys(reference, rest):
+            raise AnalysisError(
+                f"{str(grid_dir)!r} is a suite whose cells differ in {', '.join(differing)}, not only in "
+                "policy.window and the Hebbian frequency; grid-report needs a suite over M x f_hebb"
+            )
+        out.append(
+            {
+                "window": int(config.policy.window),
+                "hebb_hz": float(f"{f_nn / tau:.6g}"),
+                "seed": cell["seed"],
+                "run_dir": cell["run_dir"],
+            }
+        )
+    return out
 
 
 def _grid_cells(grid_dir: Path) -> list[dict]:
@@ -81,6 +114,62 @@ def _grid_cells(grid_dir: Path) -> list[dict]:
         except (KeyError, TypeError, ValueError):
             raise AnalysisError(f"{path}: each cell needs window, hebb_hz, seed and run_dir; got {cell!r}") from None
     return out
+
+
+CELL_CACHE = "convergence.json"
+
+
+def _cell_convergence(run_dir: Path, members, rollouts, seconds, rho, seed, threads) -> dict:
+    """One cell's verdicts over its top members x rollouts. Kept in RUN_DIR/convergence.json with the
+    settings that made them, so that a cell whose checkpoints are gone (the committed reproduction keeps
+    config, log and summary only) still reports; recomputed when the settings or the run's length differ."""
+    from engine import config as cfg
+    from engine import runs
+
+    run_dir = Path(run_dir)
+    config = runs.read_config(run_dir)
+    settings = {
+        "members": members,
+        "rollouts": rollouts,
+        "seconds": seconds,
+        "rho": default_rho(config.task.id) if rho is None else float(rho),
+        "seed": seed,
+        "generations": len(runs.read_log(run_dir)),
+        "config": cfg.to_dict(config),
+    }
+    cache = run_dir / CELL_CACHE
+    if cache.exists():
+        stored = read_json(cache)
+        if stored.get("settings") == decode(jsonable(settings)):
+            return stored["result"]
+    run = load(run_dir)
+    require_plastic(run, "grid-report")
+    top = select(run, f"top:{members}")
+    kw = {"steps": None} if seconds is None else {"seconds": seconds}
+    traj = dep.deploy_run(
+        run,
+        np.repeat(top, rollouts, axis=0),
+        seeds=np.tile(np.arange(rollouts) + seed, len(top)),
+        record=("weights", "rewards"),
+        threads=threads,
+        **kw,
+    )
+    verdicts = rollout_verdicts(traj, settings["rho"], run_tau(run))
+    last = np.asarray(run.fitness, float)
+    finite = last[np.isfinite(last)]
+    best = getattr(run, "best_fitness", None)
+    result = {
+        "evaluations": len(verdicts),
+        "fixed_points": int(sum(v["fixed_point"] for v in verdicts)),
+        "fraction_fixed_point": convergence_ratio(verdicts),
+        "rho": settings["rho"],
+        "best_fitness": float(best) if best is not None and np.isfinite(best) else None,
+        "last_generation_best": float(finite.max()) if len(finite) else None,
+        "deployment_return_mean": float(traj.returns().mean()),
+        "steps": traj.steps,
+    }
+    write_json(cache, {"settings": settings, "result": result})
+    return result
 
 
 def _paper_convergence() -> dict:
@@ -117,39 +206,9 @@ def grid_report(
     for cell in cells:
         entry = {k: (str(v) if isinstance(v, Path) else v) for k, v in cell.items()}
         try:
-            run = load(cell["run_dir"])
+            entry.update(_cell_convergence(cell["run_dir"], members, rollouts, seconds, rho, seed, threads))
         except AnalysisError as error:
             entry["error"] = str(error)
-            results.append(entry)
-            continue
-        require_plastic(run, "grid-report")
-        cell_rho = default_rho(run.config.task.id) if rho is None else float(rho)
-        top = select(run, f"top:{members}")
-        kw = {"steps": None} if seconds is None else {"seconds": seconds}
-        traj = dep.deploy_run(
-            run,
-            np.repeat(top, rollouts, axis=0),
-            seeds=np.tile(np.arange(rollouts) + seed, len(top)),
-            record=("weights", "rewards"),
-            threads=threads,
-            **kw,
-        )
-        verdicts = rollout_verdicts(traj, cell_rho, run_tau(run))
-        last = np.asarray(run.fitness, float)
-        finite = last[np.isfinite(last)]
-        best = getattr(run, "best_fitness", None)
-        entry.update(
-            {
-                "evaluations": len(verdicts),
-                "fixed_points": int(sum(v["fixed_point"] for v in verdicts)),
-                "fraction_fixed_point": convergence_ratio(verdicts),
-                "rho": cell_rho,
-                "best_fitness": float(best) if best is not None and np.isfinite(best) else None,
-                "last_generation_best": float(finite.max()) if len(finite) else None,
-                "deployment_return_mean": float(traj.returns().mean()),
-                "steps": traj.steps,
-            }
-        )
         results.append(entry)
     paper = _paper_convergence()
     windows = sorted({c["window"] for c in cells})

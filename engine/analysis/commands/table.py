@@ -19,7 +19,7 @@ import numpy as np
 
 from engine import deploy as dep
 from engine import runs as run_folders
-from engine.config import CONFIG_DIR, to_dict
+from engine.config import CONFIG_DIR, differing_keys, to_dict
 from engine.files import atomic_write_text, read_json
 
 from .. import figures as figs
@@ -74,16 +74,6 @@ def _entry(path: Path, task: str, controller: str) -> dict:
     return {"task": task, "controller": controller, "seed": config.seed, "path": path, "config": config}
 
 
-def _differences(a: dict, b: dict, prefix: str = "") -> list[str]:
-    out = []
-    for key in sorted(set(a) | set(b)):
-        if isinstance(a.get(key), dict) and isinstance(b.get(key), dict):
-            out.extend(_differences(a[key], b[key], f"{prefix}{key}."))
-        elif a.get(key) != b.get(key):
-            out.append(f"{prefix}{key}")
-    return out
-
-
 def _check_cell(task: str, controller: str, members: list[dict]) -> None:
     """A cell's runs may differ in their seed only."""
     first = to_dict(members[0]["config"])
@@ -91,7 +81,7 @@ def _check_cell(task: str, controller: str, members: list[dict]) -> None:
     for other in members[1:]:
         data = to_dict(other["config"])
         data.pop("seed")
-        differing = _differences(first, data)
+        differing = differing_keys(first, data)
         if differing:
             raise AnalysisError(
                 f"the runs of {task} {controller} differ in {', '.join(differing)} (not only the seed): "
