@@ -23,6 +23,7 @@ at the end (`_ObsAccumulator`), also independently of the thread count.
 
 from __future__ import annotations
 
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -96,7 +97,7 @@ class _ObsAccumulator:
         """Fold in one observation of every simulation."""
         dev = self._dev
         np.subtract(obs, self.shift, out=dev)
-        if not np.isfinite(dev.sum()):
+        if not math.isfinite(dev.sum()):
             self._add_rows(obs, np.arange(len(obs)))
             return
         self.s1 += dev
@@ -255,6 +256,7 @@ class Evaluator:
         self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
         self.update_every = first.update_every
         self.genome_size = first.policy.genome_size
+        self._weight_seeds: tuple = (None, None)  # (generation and individuals, their W0 seeds)
         self._executor = (
             ThreadPoolExecutor(len(self.lanes) - 1, thread_name_prefix="han-lane") if len(self.lanes) > 1 else None
         )
@@ -285,11 +287,16 @@ class Evaluator:
             raise ValueError(
                 f"genomes must have shape ({self.num_individuals}, {self.genome_size}); got {genomes.shape}"
             )
-        if individuals is None:
-            individuals = np.arange(self.num_individuals)
+        individuals = np.arange(self.num_individuals) if individuals is None else np.asarray(individuals, np.int64)
         weight_generation = generation if config.init_weights == "per-rollout" else None
         env_seeds = rollout_seeds(config.seed, generation, individuals, repeats, _ENV_STREAM)
-        weight_seeds = rollout_seeds(config.seed, weight_generation, individuals, repeats, _WEIGHT_STREAM)
+        weight_key = (weight_generation, individuals.tobytes())
+        if self._weight_seeds[0] != weight_key:  # W0 fixed per slot: the same seeds every generation
+            self._weight_seeds = (
+                weight_key,
+                rollout_seeds(config.seed, weight_generation, individuals, repeats, _WEIGHT_STREAM),
+            )
+        weight_seeds = self._weight_seeds[1]
         settings = StepSettings.frozen(
             obs_norm if config.obs_norm else None,
             action_clip=config.task.action_clip,

@@ -66,6 +66,12 @@ def _rotations(quat: np.ndarray) -> np.ndarray:
     return out
 
 
+def _base_velocity_and_gravity(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    rot = _rotations(frame.qpos[:, 3:7])
+    linvel = np.einsum("nji,nj->ni", rot, frame.qvel[:, 0:3])
+    return linvel, -rot[:, 2, :]
+
+
 @register_task
 class Go1Walk(Task):
     """Go1-class quadruped (12.75 kg, 12 actuated joints) rewarded for walking forward at a target speed.
@@ -200,9 +206,7 @@ class Go1Walk(Task):
     @staticmethod
     def _base_frame(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         """Base linear velocity and gravity direction, both in the base frame, (n, 3) each."""
-        rot = _rotations(frame.qpos[:, 3:7])
-        linvel = np.einsum("nji,nj->ni", rot, frame.qvel[:, 0:3])
-        return linvel, -rot[:, 2, :]
+        return frame.derived("base_frame", _base_velocity_and_gravity)
 
     def _get_obs(self, frame: Frame, out: np.ndarray) -> np.ndarray:
         linvel, gravity = self._base_frame(frame)

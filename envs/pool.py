@@ -88,6 +88,8 @@ class Pool:
         self.obs_dim = int(task.observation_size(model))
         self.act_dim = int(model.nu)
         self.dt = float(model.opt.timestep) * task.frame_skip
+        # a step that advanced the clock by less than this restarted the simulation (see _step)
+        self._restarted_below = self.dt - 0.5 * float(model.opt.timestep)
         low, high = model.actuator_ctrlrange.T.astype(np.float32)
         self.action_low, self.action_high = low, high
         self._rngs: list[np.random.Generator | None] = [None] * n
@@ -171,8 +173,10 @@ class Pool:
         obs, reward, terminated = self._obs[:n], self._reward[:n], self._terminated[:n]
         if n == 0:
             return obs, reward, terminated
-        finite = np.isfinite(actions).all(axis=1)
-        if finite.all():
+        # one reduction: a finite sum means every action is finite (a NaN or inf makes it non-finite;
+        # an overflowing sum of finite actions only sends them to the exact test below)
+        finite = None if np.isfinite(np.add.reduce(actions, axis=None)) else np.isfinite(actions).all(axis=1)
+        if finite is None or finite.all():
             self._step(actions, ids, obs, reward, terminated)
             return obs, reward, terminated
         # a non-finite action ends that episode without touching its simulation or the others
@@ -198,7 +202,7 @@ class Pool:
         task, sims = self.task, self.sims
         before = task.before_step(Frame(sims, ids))
         time_before = sims.time.copy() if ids is None else sims.time[ids]
-        warnings_before = sims.warning_counts()
+        warnings_before = sims.warning_snapshot()
         failed = task.apply_actions(sims, actions, ids)
         frame = Frame(sims, ids)
         task._get_obs(frame, obs)
@@ -208,10 +212,11 @@ class Pool:
         # MuJoCo resets a diverging simulation's data (mj_checkPos/Vel/Acc), so its clock restarts;
         # its warning counters rise too, but only the first time (they stay at 1 until a reset)
         sel = self._all if ids is None else ids
-        unstable = frame.time - time_before < self.dt - 0.5 * sims.timestep
-        if warnings_before is not None:
-            unstable |= (sims.warning_counts() > warnings_before)[sel]
-        self._flags["physics_warning"][sel] = unstable
+        unstable = frame.time - time_before < self._restarted_below
+        rose = sims.warnings_rose(warnings_before)
+        if rose is not None:
+            unstable |= rose[sel]
+        self._flags["physics_warning"][slice(None) if ids is None else ids] = unstable
         if len(failed):
             self._flags["physics_error"][failed] = True
             terminated[np.searchsorted(sel, failed)] = True

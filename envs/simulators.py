@@ -12,6 +12,7 @@ process-wide setting); warnings still reach the console once per simulation, as 
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -61,8 +62,9 @@ class Simulations:
     def model(self) -> mujoco.MjModel:
         return self.models[0]
 
-    @property
+    @functools.cached_property
     def timestep(self) -> float:
+        """The physics step, s (fixed once the models are built; read twice a control step)."""
         return float(self.models[0].opt.timestep)
 
     def array(self, name: str) -> np.ndarray:
@@ -80,8 +82,13 @@ class Simulations:
         """nstep mj_steps; returns the ids of the simulations in which MuJoCo raised."""
         raise NotImplementedError
 
-    def warning_counts(self) -> np.ndarray | None:
-        """(N,) total of MuJoCo's warning counters per simulation, or None if not tracked."""
+    def warning_snapshot(self) -> np.ndarray | None:
+        """A copy of MuJoCo's warning counters (N, warnings), or None if they are not tracked."""
+        return None
+
+    def warnings_rose(self, snapshot: np.ndarray | None) -> np.ndarray | None:
+        """(N,) bool: the simulations whose warning total rose since `snapshot`; None when no
+        counter changed at all (the usual step: one cheap comparison instead of two row sums)."""
         return None
 
     def close(self) -> None:
@@ -104,6 +111,7 @@ class BatchSimulations(Simulations):
         self.qvel = self._batch.bind("qvel")
         self.ctrl = self._batch.bind("ctrl")
         self.time = self._batch.bind("time")
+        self._warning_numbers = self._batch.warning[:, :, 1]  # a view: (N, mjNWARNING) counts
 
     def array(self, name: str) -> np.ndarray:
         return self._batch.bind(name)
@@ -124,8 +132,14 @@ class BatchSimulations(Simulations):
     def step(self, ids, nstep):
         return self._call(lambda: self._batch.step(ids, nstep=nstep))
 
-    def warning_counts(self):
-        return self._batch.warning[:, :, 1].sum(axis=1)
+    def warning_snapshot(self):
+        return self._warning_numbers.copy()
+
+    def warnings_rose(self, snapshot):
+        now = self._warning_numbers
+        if snapshot is None or not np.not_equal(now, snapshot).any():
+            return None
+        return now.sum(axis=1) > snapshot.sum(axis=1)
 
 
 class DataSimulations(Simulations):

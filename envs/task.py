@@ -40,6 +40,7 @@ all simulations take part, so copy what must outlive the call). `sims` is the si
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -124,6 +125,15 @@ class Frame:
         self.ids = ids
         self.n = sims.num_envs if ids is None else len(ids)
         self._cache: dict[str, np.ndarray] = {}
+
+    def derived(self, name: str, compute: Callable[[Frame], Any]) -> Any:
+        """`compute(self)`, computed once per frame: what `_get_obs` and `_get_reward` both need from
+        the same state (the pool hands both the same frame)."""
+        key = "derived:" + name
+        cache = self._cache
+        if key not in cache:
+            cache[key] = compute(self)
+        return cache[key]
 
     def __getattr__(self, name: str) -> np.ndarray:
         if name.startswith("_"):

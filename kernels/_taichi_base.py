@@ -135,7 +135,13 @@ class FastLaunch:
     def __init__(self, kernel, example_args, kinds):
         self._kernel = kernel
         self._kinds = tuple(kinds)
+        self._arrays = tuple(i for i, kind in enumerate(self._kinds) if kind == "array")
+        self._ints = tuple(i for i, kind in enumerate(self._kinds) if kind != "array")
         self._checked = False
+        # the last launch's context, and the arrays it points at (held, so that their memory stays)
+        self._context_arrays: tuple = ()
+        self._last_context = None
+        self._compiled = None
         try:
             primal = kernel._primal
             key = primal.ensure_compiled(*example_args)
@@ -159,15 +165,28 @@ class FastLaunch:
                 return
             self._checked = True
         t_kernel, prog = self._fast
-        prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), t_kernel), context)
+        if self._compiled is None:
+            self._compiled = prog.compile_kernel(prog.config(), prog.get_device_caps(), t_kernel)
+        prog.launch_kernel(self._compiled, context)
 
     def _context(self, args):
-        context = self._fast[0].make_launch_context()
-        for index, (kind, value) in enumerate(zip(self._kinds, args)):
-            if kind == "array":
+        """The launch context for args. A policy steps the same buffers every call, so the last
+        context is reused while its arrays are the same objects (setting an array argument costs
+        ~10 us, a launch's kernel ~50 us for a few hundred individuals); only the ints are set anew.
+        The held references keep those arrays' memory in place (numpy refuses to resize them)."""
+        arrays = tuple(args[i] for i in self._arrays)
+        context = self._last_context
+        if (
+            context is None
+            or len(arrays) != len(self._context_arrays)
+            or any(a is not b for a, b in zip(arrays, self._context_arrays))
+        ):
+            context = self._fast[0].make_launch_context()
+            for index, value in zip(self._arrays, arrays):
                 context.set_arg_external_array_with_shape((index,), value.ctypes.data, value.nbytes, value.shape, 0)
-            else:
-                context.set_arg_int((index,), int(value))
+            self._last_context, self._context_arrays = context, arrays
+        for index in self._ints:
+            context.set_arg_int((index,), int(args[index]))
         return context
 
 

@@ -112,6 +112,7 @@ class HebbianMLP(TaichiPolicy):
         self._plastic.fill(1)
         self._step = self._step_launcher(self._build_step_kernel)
         self.t = 0
+        self._drawn_w0 = (None, None)  # (seeds, flat W0) of the last reset that drew them
         self.reset()
 
     # -- public API ---------------------------------------------------------------------------
@@ -132,17 +133,28 @@ class HebbianMLP(TaichiPolicy):
 
         seed: an int, or one int per individual (see `kernels._common.initial_weights`).
         """
-        if weights is None:
-            weights = initial_weights(self.layer_shapes, self.population, seed, self.init_range)
-        if len(weights) != len(self.layer_shapes):
-            raise ValueError(f"weights must be a list of {len(self.layer_shapes)} arrays; got {len(weights)}")
-        flat = [
-            as_batch(f"weights[{k}]", w, (self.population, o, i), self.np_dtype)
-            .transpose(0, 2, 1)
-            .reshape(self.population, -1)
-            for k, (w, (o, i)) in enumerate(zip(weights, self.layer_shapes))
-        ]
-        self._W.from_numpy(np.ascontiguousarray(np.concatenate(flat, axis=1)))
+        seeds = np.asarray(seed) if weights is None else None
+        last_seeds, last_flat = self._drawn_w0
+        if seeds is not None and last_seeds is not None and np.array_equal(seeds, last_seeds):
+            flat = last_flat  # the same seeds draw the same W0 (fixed per population slot: every generation)
+        else:
+            if weights is None:
+                weights = initial_weights(self.layer_shapes, self.population, seed, self.init_range)
+            if len(weights) != len(self.layer_shapes):
+                raise ValueError(f"weights must be a list of {len(self.layer_shapes)} arrays; got {len(weights)}")
+            flat = np.ascontiguousarray(
+                np.concatenate(
+                    [
+                        as_batch(f"weights[{k}]", w, (self.population, o, i), self.np_dtype)
+                        .transpose(0, 2, 1)
+                        .reshape(self.population, -1)
+                        for k, (w, (o, i)) in enumerate(zip(weights, self.layer_shapes))
+                    ],
+                    axis=1,
+                )
+            )
+            self._drawn_w0 = (None, None) if seeds is None else (seeds.copy(), flat)
+        self._W.from_numpy(flat)
         self._nonfinite.fill(0)
         self.t = 0
 

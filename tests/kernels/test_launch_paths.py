@@ -70,9 +70,20 @@ def test_fast_launch_equals_taichis_own_call(name):
     for net in (fast, plain):
         net.set_genomes(genomes)
         net.reset()
-    for _ in range(10):
+    # the fast launch keeps its context while the arrays are the same objects: in-place updates of
+    # one buffer, fresh arrays and alternating out buffers must all be seen
+    buffer = np.zeros((6, 5), fast.np_dtype)
+    outs = [np.zeros((6, 3), fast.np_dtype) for _ in range(2)]
+    for t in range(12):
         obs = rng.normal(size=(6, 5))
-        np.testing.assert_array_equal(fast.step(obs), plain.step(obs))
+        expected = plain.step(obs).copy()
+        if t % 3 == 0:
+            got = fast.step(obs)
+        else:
+            buffer[...] = obs
+            got = fast.step(buffer, out=outs[t % 2])
+            assert got is outs[t % 2]
+        np.testing.assert_array_equal(got, expected, err_msg=f"step {t}")
 
 
 @pytest.mark.parametrize("name", ["hebbian-max-float32", "static", "gru"])
@@ -119,3 +130,29 @@ def test_vector_tanh_matches_numpy(dtype):
     nan = np.array([np.nan], dtype)
     apply(nan, y[:1])
     assert np.isnan(y[0])
+
+
+def test_reset_redraws_w0_only_for_other_seeds():
+    """reset(seed=s) keeps the W0 it drew for s (the evolve loop resets with the same per-slot seeds
+    every generation); other seeds, an int seed and explicit weights must still take effect."""
+    from kernels._common import initial_weights
+
+    net = kernels.HebbianMLP((5, 4, 3), 6, window=2, update_every=1, dtype="float64", threads=1)
+    net.set_genomes(np.random.default_rng(2).uniform(-1, 1, (6, net.genome_size)))
+    seeds_a, seeds_b = np.arange(6) + 10, np.arange(6) + 20
+
+    def expect(seed):
+        for got, want in zip(net.weights(), initial_weights(net.layer_shapes, 6, seed)):
+            np.testing.assert_array_equal(got, want)
+
+    for seed in (seeds_a, seeds_a, seeds_b, seeds_a, 7, seeds_a):
+        net.reset(seed=seed)
+        expect(seed)
+        net.step(np.ones((6, 5)))  # plasticity moves W away from W0 before the next reset
+    mine = [np.full((6, o, i), 0.05) for o, i in net.layer_shapes]
+    net.reset(weights=mine)
+    for got, want in zip(net.weights(), mine):
+        np.testing.assert_array_equal(got, want)
+    net.reset(seed=seeds_a)
+    expect(seeds_a)
+    net.close()
