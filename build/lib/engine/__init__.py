@@ -1,1 +1,0 @@
-"""Evolution engine: evaluation, ES strategies, observation normalization, checkpoints, analysis."""
