@@ -297,12 +297,14 @@ def register(cli: click.Group) -> None:
     @_THREADS
     def table_command(dirs, **options):
         """Tables (mean and Student-t 95 % CI over seeds) and learning curves of suite or run folders."""
+        from engine.analysis.commands.table import format_number
+
         summary = _run("table", list(dirs), **options)
         for r in summary["rows"]:
             paper = "" if r["paper_mean"] is None else f"  (paper {r['paper_mean']} ± {r['paper_ci95_half']})"
             click.echo(
-                f"{r['task']:16s} {r['controller']:24s} n {r['n']:2d}  {r['mean']:10.1f}  "
-                f"[{r['ci95_low']:.1f}, {r['ci95_high']:.1f}]{paper}"
+                f"{r['task']:16s} {r['controller']:24s} n {r['n']:2d}  {format_number(r['mean']):>10s}  "
+                f"[{format_number(r['ci95_low'])}, {format_number(r['ci95_high'])}]{paper}"
             )
         if summary["unfinished"]:
             click.echo(f"left out {len(summary['unfinished'])} unfinished run(s), e.g. {summary['unfinished'][0]}")

@@ -111,7 +111,7 @@ def _paper_values() -> dict:
         return tomllib.load(handle)
 
 
-def _fmt(value: float, digits: int = 1) -> str:
+def format_number(value: float, digits: int = 1) -> str:
     return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
@@ -176,7 +176,7 @@ def table(dirs, out, statistic: str = "final", rollouts: int = 10, *, threads: i
                 r["controller"],
                 r["n"],
                 r["mean"],
-                f"[{_fmt(r['ci95_low'])}, {_fmt(r['ci95_high'])}]",
+                f"[{format_number(r['ci95_low'])}, {format_number(r['ci95_high'])}]",
                 "-" if r["paper_mean"] is None else f"{r['paper_mean']} ± {r['paper_ci95_half']}",
                 r["generations"],
             )
@@ -235,8 +235,8 @@ def _markdown(rows: list[dict], statistic: str) -> str:
     for r in rows:
         paper = "-" if r["paper_mean"] is None else f"{r['paper_mean']} ± {r['paper_ci95_half']}"
         lines.append(
-            f"| {r['task']} | {r['controller']} | {r['n']} | {_fmt(r['mean'])} | "
-            f"[{_fmt(r['ci95_low'])}, {_fmt(r['ci95_high'])}] | {paper} |"
+            f"| {r['task']} | {r['controller']} | {r['n']} | {format_number(r['mean'])} | "
+            f"[{format_number(r['ci95_low'])}, {format_number(r['ci95_high'])}] | {paper} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -253,8 +253,8 @@ def _latex(rows: list[dict], statistic: str) -> str:
     for r in rows:
         paper = "--" if r["paper_mean"] is None else f"${r['paper_mean']} \\pm {r['paper_ci95_half']}$"
         lines.append(
-            f"{escape(r['task'])} & {escape(r['controller'])} & {r['n']} & {_fmt(r['mean'])} & "
-            f"[{_fmt(r['ci95_low'])}, {_fmt(r['ci95_high'])}] & {paper} \\\\"
+            f"{escape(r['task'])} & {escape(r['controller'])} & {r['n']} & {format_number(r['mean'])} & "
+            f"[{format_number(r['ci95_low'])}, {format_number(r['ci95_high'])}] & {paper} \\\\"
         )
     lines += [r"\bottomrule", r"\end{tabular}", f"% statistic: {escape(statistic)}"]
     return "\n".join(lines) + "\n"
