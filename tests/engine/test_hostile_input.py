@@ -263,15 +263,17 @@ def test_sigint_and_sigterm_stop_with_one_line_and_the_resume_command(tmp_path, 
     run = tmp_path / "run"
     process = subprocess.Popen(
         [sys.executable, "run.py", "evolve", "--task", "Swimmer-v5", "--condition", "E", "--population", "8",
-         "--repeats", "1", "--steps", "200", "--generations", "500", "--threads", "1", "--out", str(run)],
+         "--repeats", "1", "--steps", "1000", "--generations", "500", "--threads", "1", "--out", str(run)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    # 1000-step generations: the run must not be able to finish (its output fits the pipe's buffer)
+    # while a loaded machine keeps this reader from seeing generation 2
     for line in process.stdout:
         if line.startswith("gen    2/"):
             break
     process.send_signal(signum)
-    _out, err = process.communicate(timeout=120)
-    done = subprocess.CompletedProcess(process.args, process.returncode, "", err)
+    rest, err = process.communicate(timeout=120)
+    done = subprocess.CompletedProcess(process.args, process.returncode, f"after {line!r}: {rest[-500:]}", err)
     line = one_error_line(done, code)
     assert f"python run.py evolve --out {run} --resume" in line
     kept = len(runs.read_log(run))
