@@ -43,7 +43,7 @@ case $action in
       [ -f "$suite/$cell/convergence.json" ] && cp "$suite/$cell/convergence.json" "$target/"
       count=$((count + 1))
     done < <(find "$suite" -mindepth 2 -name summary.json | sort)
-    [ -f "$suite/suite.json" ] && cp "$suite/suite.json" "$here/suite.json"
+    [ -f "$suite/suite.json" ] && mkdir -p "$here" && cp "$suite/suite.json" "$here/suite.json"
     echo "collected $count finished cells into $here" ;;
   *) echo "$usage" >&2; exit 2 ;;
 esac
