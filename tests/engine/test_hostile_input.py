@@ -265,6 +265,9 @@ def test_sigint_and_sigterm_stop_with_one_line_and_the_resume_command(tmp_path, 
         [sys.executable, "run.py", "evolve", "--task", "Swimmer-v5", "--condition", "E", "--population", "8",
          "--repeats", "1", "--steps", "1000", "--generations", "500", "--threads", "1", "--out", str(run)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # a shell's background job (`cmd &` without job control) inherits SIGINT ignored, and Python
+        # keeps an ignored SIGINT ignored: the command under test gets Ctrl-C's default, as in a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     # 1000-step generations: the run must not be able to finish (its output fits the pipe's buffer)
     # while a loaded machine keeps this reader from seeing generation 2
