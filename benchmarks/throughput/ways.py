@@ -256,121 +256,127 @@ class Engine:
         return result.env_steps, time.perf_counter() - start
 
     def record(self) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray | None]], dict]:
-        """Run the evaluation once (untimed) and return its env seeds, per step the actions it
-        stepped the simulations with ((float32 (n, act_dim), global ids or None for all)), and where
-        its CPU time went: us per env-step of each lane thread's time (`time.thread_time`) in the
-        physics (the backend's step), in the rest of `Pool.step` (observations, rewards, flags), in
-        the policy kernel, in the once-per-rollout setup (env resets with Gymnasium's seeding,
-        genome loading, W0 draws; it shrinks with the rollout length) and in everything else
-        (normalization, statistics, bookkeeping), summed over the lanes; and the part of the lanes'
-        time that holds the GIL (all but MuJoCo's own stepping, which releases it: `mj_step` and
-        `mj_rnePostConstraint` on the one-MjData-per-simulation path, the batch's step otherwise),
-        in all and per lane as a share of the lane's time."""
-        import mujoco
-
-        from engine.evaluate import _ENV_STREAM, rollout_seeds
-        from envs.simulators import DataSimulations
-
-        lanes = self.evaluator.lanes
-        records: list[list] = [[] for _ in lanes]
-        clocks = [dict(physics=0.0, pool=0.0, kernel=0.0, setup=0.0, lane=0.0, native=0.0) for _ in lanes]
-        by_thread: dict[int, dict] = {}
-
-        def clocked(fn, clock, key):
-            def timed(*args, **kwargs):
-                start = time.thread_time()
-                try:
-                    return fn(*args, **kwargs)
-                finally:
-                    clock[key] += time.thread_time() - start
-
-            return timed
-
-        def native(fn):
-            """A MuJoCo call timed into the clock of the lane whose thread makes it."""
-
-            def timed(*args, **kwargs):
-                start = time.thread_time()
-                try:
-                    return fn(*args, **kwargs)
-                finally:
-                    clock = by_thread.get(threading.get_ident())
-                    if clock is not None:
-                        clock["native"] += time.thread_time() - start
-
-            return timed
-
-        data_path = any(isinstance(lane.pool.sims, DataSimulations) for lane in lanes)
-        saved = []
-        for lane, record, clock in zip(lanes, records, clocks):
-            pool_step = clocked(lane.pool.step, clock, "pool")
-
-            def step(actions, ids=None, _step=pool_step, _record=record):
-                _record.append((np.array(actions, np.float32), None if ids is None else np.array(ids)))
-                return _step(actions, ids)
-
-            def run(*args, _run=lane.run, _clock=clock, **kwargs):
-                by_thread[threading.get_ident()] = _clock
-                return _run(*args, **kwargs)
-
-            saved.append(lane.run)
-            # instance attributes shadowing the methods, removed below
-            lane.pool.step = step
-            lane.pool.sims.step = clocked(lane.pool.sims.step, clock, "physics")
-            lane.policy.step = clocked(lane.policy.step, clock, "kernel")
-            lane.pool.reset = clocked(lane.pool.reset, clock, "setup")
-            lane.policy.reset = clocked(lane.policy.reset, clock, "setup")
-            lane.policy.set_genomes = clocked(lane.policy.set_genomes, clock, "setup")
-            lane.run = clocked(run, clock, "lane")
-        mj_step, mj_rne = mujoco.mj_step, mujoco.mj_rnePostConstraint
-        if data_path:  # looked up on the module at each call by envs.simulators
-            mujoco.mj_step, mujoco.mj_rnePostConstraint = native(mj_step), native(mj_rne)
-        try:
-            wall_start = time.perf_counter()
-            result_steps, _ = self.run()
-            wall = time.perf_counter() - wall_start
-        finally:
-            mujoco.mj_step, mujoco.mj_rnePostConstraint = mj_step, mj_rne
-            for lane, run in zip(lanes, saved):
-                del lane.pool.step, lane.pool.sims.step, lane.policy.step
-                del lane.pool.reset, lane.policy.reset, lane.policy.set_genomes
-                lane.run = run
-        per = 1e6 / max(result_steps, 1)
-        physics = sum(c["physics"] for c in clocks)
-        pool_rest = sum(c["pool"] for c in clocks) - physics
-        kernel = sum(c["kernel"] for c in clocks)
-        setup = sum(c["setup"] for c in clocks)
-        other = sum(c["lane"] for c in clocks) - physics - pool_rest - kernel - setup
-        # the batch's step releases the GIL for all of sims.step but a few Python lines
-        released = [c["native"] if data_path else c["physics"] for c in clocks]
-        gil = [c["lane"] - r for c, r in zip(clocks, released)]
-        cpu_split = {
-            "physics": physics * per,
-            "pool_obs_reward": pool_rest * per,
-            "kernel": kernel * per,
-            "setup": setup * per,
-            "engine_rest": other * per,
-            "gil_held": sum(gil) * per,
-            "gil_released": sum(released) * per,
-            "gil_share_per_lane": [g / max(c["lane"], 1e-12) for g, c in zip(gil, clocks)],
-            "lane_wall_share": [c["lane"] / max(wall, 1e-12) for c in clocks],
-            "data_path": data_path,
-        }
-        steps = []
-        for t in range(max(len(record) for record in records)):
-            parts = [(lane, record[t]) for lane, record in zip(lanes, records) if t < len(record)]
-            if len(parts) == len(lanes) and all(ids is None for _, (_, ids) in parts):
-                steps.append((np.concatenate([a for _, (a, _) in parts]), None))
-                continue
-            ids = np.concatenate([lane.start + (np.arange(lane.n) if i is None else i) for lane, (_, i) in parts])
-            steps.append((np.concatenate([a for _, (a, _) in parts]), ids))
-        seeds = rollout_seeds(
-            self.config.seed, self.GENERATION, np.arange(self.evaluator.num_individuals), 1, _ENV_STREAM
-        )
-        return seeds, steps, cpu_split
+        """Run the evaluation once (untimed) and return what `record_evaluation` gives."""
+        return record_evaluation(self.evaluator, lambda: self.run()[0], self.config.seed, self.GENERATION)
 
     def close(self) -> None:
         self.evaluator.close()
+
+
+def record_evaluation(
+    evaluator, evaluate: Callable[[], int], seed: int, generation: int
+) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray | None]], dict]:
+    """Run `evaluate` once (one evaluation by `evaluator`, returning its env-steps; untimed) and
+    return the evaluation's env seeds, per step the actions it stepped the simulations with
+    ((float32 (n, act_dim), global ids or None for all)), and where its CPU time went: us per
+    env-step of each lane thread's time (`time.thread_time`) in the physics (the backend's step),
+    in the rest of `Pool.step` (observations, rewards, flags), in the policy kernel, in the
+    once-per-rollout setup (env resets with Gymnasium's seeding, genome loading, W0 draws; it
+    shrinks with the rollout length) and in everything else (normalization, statistics,
+    bookkeeping), summed over the lanes; and the part of the lanes' time that holds the GIL (all but
+    MuJoCo's own stepping, which releases it: `mj_step` and `mj_rnePostConstraint` on the
+    one-MjData-per-simulation path, the batch's step otherwise), in all and per lane as a share of
+    the lane's time. One repeat per individual (the benchmark's configs)."""
+    import mujoco
+
+    from engine.evaluate import _ENV_STREAM, rollout_seeds
+    from envs.simulators import DataSimulations
+
+    lanes = evaluator.lanes
+    records: list[list] = [[] for _ in lanes]
+    clocks = [dict(physics=0.0, pool=0.0, kernel=0.0, setup=0.0, lane=0.0, native=0.0) for _ in lanes]
+    by_thread: dict[int, dict] = {}
+
+    def clocked(fn, clock, key):
+        def timed(*args, **kwargs):
+            start = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                clock[key] += time.thread_time() - start
+
+        return timed
+
+    def native(fn):
+        """A MuJoCo call timed into the clock of the lane whose thread makes it."""
+
+        def timed(*args, **kwargs):
+            start = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                clock = by_thread.get(threading.get_ident())
+                if clock is not None:
+                    clock["native"] += time.thread_time() - start
+
+        return timed
+
+    data_path = any(isinstance(lane.pool.sims, DataSimulations) for lane in lanes)
+    saved = []
+    for lane, record, clock in zip(lanes, records, clocks):
+        pool_step = clocked(lane.pool.step, clock, "pool")
+
+        def step(actions, ids=None, _step=pool_step, _record=record):
+            _record.append((np.array(actions, np.float32), None if ids is None else np.array(ids)))
+            return _step(actions, ids)
+
+        def run(*args, _run=lane.run, _clock=clock, **kwargs):
+            by_thread[threading.get_ident()] = _clock
+            return _run(*args, **kwargs)
+
+        saved.append(lane.run)
+        # instance attributes shadowing the methods, removed below
+        lane.pool.step = step
+        lane.pool.sims.step = clocked(lane.pool.sims.step, clock, "physics")
+        lane.policy.step = clocked(lane.policy.step, clock, "kernel")
+        lane.pool.reset = clocked(lane.pool.reset, clock, "setup")
+        lane.policy.reset = clocked(lane.policy.reset, clock, "setup")
+        lane.policy.set_genomes = clocked(lane.policy.set_genomes, clock, "setup")
+        lane.run = clocked(run, clock, "lane")
+    mj_step, mj_rne = mujoco.mj_step, mujoco.mj_rnePostConstraint
+    if data_path:  # looked up on the module at each call by envs.simulators
+        mujoco.mj_step, mujoco.mj_rnePostConstraint = native(mj_step), native(mj_rne)
+    try:
+        wall_start = time.perf_counter()
+        result_steps = evaluate()
+        wall = time.perf_counter() - wall_start
+    finally:
+        mujoco.mj_step, mujoco.mj_rnePostConstraint = mj_step, mj_rne
+        for lane, run in zip(lanes, saved):
+            del lane.pool.step, lane.pool.sims.step, lane.policy.step
+            del lane.pool.reset, lane.policy.reset, lane.policy.set_genomes
+            lane.run = run
+    per = 1e6 / max(result_steps, 1)
+    physics = sum(c["physics"] for c in clocks)
+    pool_rest = sum(c["pool"] for c in clocks) - physics
+    kernel = sum(c["kernel"] for c in clocks)
+    setup = sum(c["setup"] for c in clocks)
+    other = sum(c["lane"] for c in clocks) - physics - pool_rest - kernel - setup
+    # the batch's step releases the GIL for all of sims.step but a few Python lines
+    released = [c["native"] if data_path else c["physics"] for c in clocks]
+    gil = [c["lane"] - r for c, r in zip(clocks, released)]
+    cpu_split = {
+        "physics": physics * per,
+        "pool_obs_reward": pool_rest * per,
+        "kernel": kernel * per,
+        "setup": setup * per,
+        "engine_rest": other * per,
+        "gil_held": sum(gil) * per,
+        "gil_released": sum(released) * per,
+        "gil_share_per_lane": [g / max(c["lane"], 1e-12) for g, c in zip(gil, clocks)],
+        "lane_wall_share": [c["lane"] / max(wall, 1e-12) for c in clocks],
+        "data_path": data_path,
+    }
+    steps = []
+    for t in range(max(len(record) for record in records)):
+        parts = [(lane, record[t]) for lane, record in zip(lanes, records) if t < len(record)]
+        if len(parts) == len(lanes) and all(ids is None for _, (_, ids) in parts):
+            steps.append((np.concatenate([a for _, (a, _) in parts]), None))
+            continue
+        ids = np.concatenate([lane.start + (np.arange(lane.n) if i is None else i) for lane, (_, i) in parts])
+        steps.append((np.concatenate([a for _, (a, _) in parts]), ids))
+    seeds = rollout_seeds(seed, generation, np.arange(evaluator.num_individuals), 1, _ENV_STREAM)
+    return seeds, steps, cpu_split
 
 
 class Replay:

@@ -171,5 +171,39 @@ def bench_kernels(populations: str, steps: int, repeats: int, threads: int | Non
             fail(f"cannot write --json {json_path}: {error}")
 
 
+@bench.command("evolve")
+@click.option("--task", default="HalfCheetah-v5", show_default=True, help="Task id.")
+@int_option("--population", 512, "Population size P (simulations: one repeat each).", minimum=2)
+@int_option("--steps", 1000, "Steps per rollout.")
+@int_option("--generations", 5, "Generations of the run; the medians leave out the first.")
+@int_option("--threads", 2, "Lanes of the engine and threads of the replay.")
+@click.option("--seed", type=int, default=0, show_default=True, help="The run's seed.")
+@click.option(
+    "--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON."
+)
+def bench_evolve(task: str, population: int, steps: int, generations: int, threads: int, seed: int, json_path) -> None:
+    """A real `evolve` (condition E, one repeat) against its own replayed physics, per generation.
+
+    After each generation the same evaluation is recorded (untimed) and its trajectories replayed
+    on the physics-alone floor (a*) at once, so each generation has its floor measured next to
+    it; see benchmarks/throughput/evolve_replay.py.
+    """
+    import envs
+    from benchmarks.throughput import evolve_replay
+    from engine.files import write_json
+
+    if task not in envs.TASKS:
+        fail(f"--task must be one of {', '.join(sorted(envs.TASKS))}; got {task!r}")
+    report = evolve_replay.measure(
+        task, population, threads, steps, generations, seed, progress=lambda line: click.echo(line, err=True)
+    )
+    click.echo(evolve_replay.format_report(report))
+    if json_path is not None:
+        try:
+            write_json(json_path, report, indent=2, sort_keys=False)
+        except OSError as error:
+            fail(f"cannot write --json {json_path}: {error}")
+
+
 def register(cli: click.Group) -> None:
     cli.add_command(bench)
