@@ -54,7 +54,7 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
                 again.append(evaluator.evaluate(genomes, generation, obs_norm))
                 return again[-1].env_steps
 
-            seeds, steps, _ = record_evaluation(evaluator, evaluate_again, seed, generation)
+            seeds, steps, split = record_evaluation(evaluator, evaluate_again, seed, generation)
             if not np.array_equal(again[0].fitness, result.fitness, equal_nan=True):
                 raise RuntimeError(f"generation {generation + 1}: the recorded evaluation differs from the real one")
             with quiet_native_output():
@@ -65,7 +65,10 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
                 replay_cpu = time.process_time() - replay_cpu
             finally:
                 replay.close()
-            self.replays.append(dict(env_steps=env_steps, seconds=seconds, cpu=replay_cpu))
+            rest = split["pool_obs_reward"] + split["kernel"] + split["setup"] + split["engine_rest"]
+            self.replays.append(
+                dict(env_steps=env_steps, seconds=seconds, cpu=replay_cpu, lanes_rest=rest / split["physics"])
+            )
             self.inserted.append((time.perf_counter() - wall_start, time.process_time() - cpu_start))
             return result
 
@@ -109,6 +112,7 @@ def measure(
             engine_cpu_us=cpu * 1e6 / env_steps,
             replay_cpu_us=replay["cpu"] * 1e6 / replay["env_steps"],
         )
+        row["lanes_rest_share"] = replay["lanes_rest"]
         row["ratio"] = row["engine"] / row["replay"]
         row["cpu_ratio"] = row["engine_cpu_us"] / row["replay_cpu_us"]
         rows.append(row)
@@ -135,7 +139,7 @@ def measure(
         medians_from_generation=counted[0]["generation"],
         median={
             key: statistics.median(row[key] for row in counted)
-            for key in ("engine", "replay", "ratio", "engine_cpu_us", "replay_cpu_us", "cpu_ratio")
+            for key in ("engine", "replay", "ratio", "engine_cpu_us", "replay_cpu_us", "cpu_ratio", "lanes_rest_share")
         },
     )
 
@@ -146,22 +150,26 @@ def format_report(report: dict) -> str:
         f"P = {report['population']}, {report['steps']} steps, 1 repeat, {report['threads']} threads, "
         f"{report['generations']} generations (seed {report['seed']})",
         "",
-        "| generation | evolve env-steps/s | its replay (a*) | ratio | CPU us/env-step: evolve | replay | CPU ratio |",
-        "|--:|--:|--:|--:|--:|--:|--:|",
+        "| generation | evolve env-steps/s | its replay (a*) | ratio | CPU us/env-step: evolve | replay | CPU ratio "
+        "| lanes: all but physics |",
+        "|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for row in report["rows"]:
         lines.append(
             f"| {row['generation']} | {row['engine']:,.0f} | {row['replay']:,.0f} | {row['ratio']:.3f} | "
-            f"{row['engine_cpu_us']:.1f} | {row['replay_cpu_us']:.1f} | {row['cpu_ratio']:.3f} |"
+            f"{row['engine_cpu_us']:.1f} | {row['replay_cpu_us']:.1f} | {row['cpu_ratio']:.3f} | "
+            f"{100 * row['lanes_rest_share']:.1f} % |"
         )
     median, first = report["median"], report["medians_from_generation"]
     lines += [
         f"| median ({first}-{report['generations']}) | {median['engine']:,.0f} | {median['replay']:,.0f} | "
         f"{median['ratio']:.3f} | {median['engine_cpu_us']:.1f} | {median['replay_cpu_us']:.1f} | "
-        f"{median['cpu_ratio']:.3f} |",
+        f"{median['cpu_ratio']:.3f} | {100 * median['lanes_rest_share']:.1f} % |",
         "",
         "evolve: the whole loop per generation (ask, evaluation, tell, statistics, checkpoints, log), "
         "less the inserted recording and replay; replay: the same generation's trajectories, physics "
-        "alone, right after it. Ratios are medians of the per-generation ratios.",
+        "alone, right after it. Ratios are medians of the per-generation ratios. Lanes, all but physics: "
+        "the lanes' CPU outside MuJoCo's step as a share of the CPU in it, from the recorded evaluation "
+        "(one run, so no drift between two runs in it).",
     ]
     return "\n".join(lines)
