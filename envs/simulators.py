@@ -6,13 +6,17 @@ then one MjData per simulation, stepped by `threads` Python threads, one contigu
 simulations per thread (mj_step releases the GIL). Tasks see either through the `Simulations`
 interface.
 
-Hygiene: importing this module turns off MuJoCo's MUJOCO_LOG.TXT (MjLogConfig.logto_file, a
-process-wide setting); warnings still reach the console once per simulation, as MuJoCo prints them.
+Process settings, made when this module is imported: MuJoCo's MUJOCO_LOG.TXT is turned off
+(MjLogConfig.logto_file; warnings still reach the console once per simulation, as MuJoCo prints
+them), and so are MuJoCo's per-stage timers (`stop_mujoco_timers`), which nothing here reads and
+which cost a tenth of the physics' CPU. Both are process-wide.
 """
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import glob
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -21,7 +25,14 @@ import mujoco
 import mujoco.batch  # a submodule: not imported by `import mujoco`
 import numpy as np
 
-__all__ = ["BatchSimulations", "DataSimulations", "Simulations", "resolve_threads", "silence_mujoco_log_file"]
+__all__ = [
+    "BatchSimulations",
+    "DataSimulations",
+    "Simulations",
+    "resolve_threads",
+    "silence_mujoco_log_file",
+    "stop_mujoco_timers",
+]
 
 
 def silence_mujoco_log_file() -> None:
@@ -38,6 +49,39 @@ def silence_mujoco_log_file() -> None:
 
 
 silence_mujoco_log_file()
+
+#: Set to 1 to keep MuJoCo's per-stage timers (mjData.timer) running in han's processes.
+KEEP_TIMERS_VARIABLE = "HAN_MUJOCO_TIMERS"
+
+
+def stop_mujoco_timers() -> bool:
+    """Stop MuJoCo filling mjData.timer; True when its timer callback is off afterwards.
+
+    MuJoCo times each stage of a step (TM_START / TM_END) through the global `mjcb_time` callback,
+    and only when one is set; the Python bindings set one at import (a clock_gettime reader in
+    `mujoco._callbacks`, which `mujoco.get_mjcb_time()` does not show and `set_mjcb_time(None)`
+    leaves in place). That is dozens of clock reads per env-step: 9 % of an evolve's CPU samples
+    sat in clock_gettime and 3 % in `_callbacks` (perf, HalfCheetah), and one HalfCheetah stepped
+    4000 times took 14 % less CPU without it, the same trajectory bit for bit (the timers feed
+    nothing back). Nothing in han reads mjData.timer, so the callback is cleared in libmujoco
+    itself. Set HAN_MUJOCO_TIMERS=1 to keep the timers (e.g. to profile MuJoCo's stages); a
+    library that cannot be found leaves them as they are."""
+    if os.environ.get(KEEP_TIMERS_VARIABLE, "") not in ("", "0"):
+        return False
+    folder = os.path.dirname(mujoco.__file__)
+    for path in sorted(
+        glob.glob(os.path.join(folder, "libmujoco.so*")) + glob.glob(os.path.join(folder, "libmujoco*.dylib"))
+    ):
+        try:
+            callback = ctypes.c_void_p.in_dll(ctypes.CDLL(path), "mjcb_time")
+        except (OSError, ValueError):
+            continue
+        callback.value = None
+        return True
+    return False
+
+
+stop_mujoco_timers()
 
 
 def resolve_threads(threads: int | None, num_envs: int) -> int:

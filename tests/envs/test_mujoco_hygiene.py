@@ -1,6 +1,8 @@
-"""No warning floods and no stray files: settotalmass and MUJOCO_LOG.TXT."""
+"""No warning floods, no stray files, no timers nobody reads: settotalmass, MUJOCO_LOG.TXT, mjcb_time."""
 
 import os
+import subprocess
+import sys
 import warnings
 
 import mujoco
@@ -57,3 +59,36 @@ def test_no_log_file_and_no_warnings(tmp_path, monkeypatch, capfd):
     assert [str(w.message) for w in caught] == []
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     assert os.listdir(tmp_path) == []
+
+
+_TIMER_PROBE = """
+import mujoco, numpy as np
+import envs
+from envs.task import gymnasium_asset
+model = mujoco.MjModel.from_xml_path(str(gymnasium_asset("hopper.xml")))
+data = mujoco.MjData(model)
+data.ctrl[:] = 0.5
+mujoco.mj_step(model, data, 50)
+print(data.timer[mujoco.mjtTimer.mjTIMER_STEP].number, data.timer[mujoco.mjtTimer.mjTIMER_STEP].duration)
+print(*data.qpos)
+"""
+
+
+def _probe_timers(keep: str | None):
+    env = {k: v for k, v in os.environ.items() if k != "HAN_MUJOCO_TIMERS"}
+    if keep is not None:
+        env["HAN_MUJOCO_TIMERS"] = keep
+    out = subprocess.run([sys.executable, "-c", _TIMER_PROBE], capture_output=True, text=True, env=env, check=True)
+    counts, qpos = out.stdout.splitlines()[:2]
+    number, duration = counts.split()
+    return int(number), float(duration), qpos
+
+
+def test_importing_envs_stops_mujocos_timers_and_the_physics_stays_the_same():
+    """After `import envs` MuJoCo still counts its stages but reads no clock (the bindings' timer
+    callback is cleared); HAN_MUJOCO_TIMERS=1 keeps the clock. The trajectory is the same either way."""
+    number, duration, qpos = _probe_timers(None)
+    assert number == 50 and duration == 0.0
+    kept_number, kept_duration, kept_qpos = _probe_timers("1")
+    assert kept_number == 50 and kept_duration > 0.0
+    assert qpos == kept_qpos
