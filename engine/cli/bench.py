@@ -21,6 +21,25 @@ def _populations(text: str) -> list[int]:
     return _positive_list("--populations", text)
 
 
+def _check_task(task: str) -> None:
+    import envs
+
+    if task not in envs.TASKS:
+        fail(f"--task must be one of {', '.join(sorted(envs.TASKS))}; got {task!r}")
+
+
+def _write_json(json_path: str | None, data) -> None:
+    """`--json PATH`: the report as JSON (atomically), or one line naming the path."""
+    from engine.files import write_json
+
+    if json_path is None:
+        return
+    try:
+        write_json(json_path, data, indent=2, sort_keys=False)
+    except OSError as error:
+        fail(f"cannot write --json {json_path}: {error}")
+
+
 def _throughput_options(command):
     """The options of the full benchmark, shared by `bench` itself and `bench throughput`."""
     from benchmarks import throughput as tp
@@ -81,12 +100,9 @@ def _run_throughput(
     genomes_from,
     json_path,
 ) -> None:
-    import envs
     from benchmarks import throughput as tp
-    from engine.files import write_json
 
-    if task not in envs.TASKS:
-        fail(f"--task must be one of {', '.join(sorted(envs.TASKS))}; got {task!r}")
+    _check_task(task)
     settings = tp.Settings(
         task=task,
         populations=tuple(_populations(populations)),
@@ -107,11 +123,7 @@ def _run_throughput(
             raise
         fail(f"--genomes-from {genomes_from}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
     click.echo(tp.format_report(report))
-    if json_path is not None:
-        try:
-            write_json(json_path, report, indent=2, sort_keys=False)
-        except OSError as error:
-            fail(f"cannot write --json {json_path}: {error}")
+    _write_json(json_path, report)
 
 
 @click.group("bench", invoke_without_command=True)
@@ -159,16 +171,11 @@ def bench_kernels(populations: str, steps: int, repeats: int, threads: int | Non
     17-16-6 HalfCheetah net, window 10, update_every 4, max normalization, float32.
     """
     from benchmarks.kernel_speed import format_kernel_table, json_rows, kernel_rows
-    from engine.files import write_json
 
     sizes = _populations(populations)
     rows = kernel_rows(sizes, steps=steps, repeats=repeats, threads=threads)
     click.echo(format_kernel_table(rows, steps, repeats))
-    if json_path is not None:
-        try:
-            write_json(json_path, json_rows(rows), indent=2, sort_keys=False)
-        except OSError as error:
-            fail(f"cannot write --json {json_path}: {error}")
+    _write_json(json_path, json_rows(rows))
 
 
 @bench.command("evolve")
@@ -188,21 +195,14 @@ def bench_evolve(task: str, population: int, steps: int, generations: int, threa
     on the physics-alone floor (a*) at once, so each generation has its floor measured next to
     it; see benchmarks/throughput/evolve_replay.py.
     """
-    import envs
     from benchmarks.throughput import evolve_replay
-    from engine.files import write_json
 
-    if task not in envs.TASKS:
-        fail(f"--task must be one of {', '.join(sorted(envs.TASKS))}; got {task!r}")
+    _check_task(task)
     report = evolve_replay.measure(
         task, population, threads, steps, generations, seed, progress=lambda line: click.echo(line, err=True)
     )
     click.echo(evolve_replay.format_report(report))
-    if json_path is not None:
-        try:
-            write_json(json_path, report, indent=2, sort_keys=False)
-        except OSError as error:
-            fail(f"cannot write --json {json_path}: {error}")
+    _write_json(json_path, report)
 
 
 def register(cli: click.Group) -> None:
