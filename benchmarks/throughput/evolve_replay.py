@@ -17,6 +17,7 @@ evaluator and compiles the kernels).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import statistics
 import tempfile
@@ -123,9 +124,13 @@ def measure(
                 f"{row['replay_cpu_us']:.1f} us/env-step"
             )
 
-    with tempfile.TemporaryDirectory(prefix="han-bench-evolve-") as folder:
+    with contextlib.ExitStack() as stack:
+        # a kept run needs no temporary folder
+        folder = Path(out) if out is not None else None
+        if folder is None:
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="han-bench-evolve-"))) / "run"
         ends.append((time.perf_counter(), time.process_time()))
-        evolve(config, Path(folder) / "run" if out is None else Path(out), on_generation=on_generation, backend=backend)
+        evolve(config, folder, on_generation=on_generation, backend=backend)
     counted = rows[1:] if len(rows) > 1 else rows
     return dict(
         task=task,
