@@ -3,6 +3,7 @@
 import csv
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -97,3 +98,13 @@ def test_unfinished_runs_are_left_out_and_listed(base_run, tmp_path):
     assert "1 unfinished run(s) left out" in (tmp_path / "report" / "table.md").read_text()
     with pytest.raises(AnalysisError, match="finished"):
         table([going], tmp_path / "other")
+
+
+def test_the_committed_reproduction_table_is_remade_from_the_committed_cells(tmp_path):
+    # docs/reproduction.md promises that anyone can remake the table from the cells committed beside it
+    docs = Path(__file__).resolve().parents[2] / "docs" / "reproduction"
+    summary = table([docs / "gymnasium"], tmp_path / "remade")
+    assert not summary["unfinished"]
+    assert (tmp_path / "remade" / "table.csv").read_text() == (docs / "gymnasium-table" / "table.csv").read_text()
+    cells = {(r["task"], r["controller"]): r["n"] for r in summary["rows"]}
+    assert len(cells) == 8 and set(cells.values()) == {3}
