@@ -55,7 +55,9 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
                 again.append(evaluator.evaluate(genomes, generation, obs_norm))
                 return again[-1].env_steps
 
+            record_cpu = time.process_time()
             seeds, steps, split = record_evaluation(evaluator, evaluate_again, seed, generation)
+            record_cpu_us = (time.process_time() - record_cpu) * 1e6 / max(again[0].env_steps, 1)
             if not np.array_equal(again[0].fitness, result.fitness, equal_nan=True):
                 raise RuntimeError(f"generation {generation + 1}: the recorded evaluation differs from the real one")
             with quiet_native_output():
@@ -68,7 +70,16 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
                 replay.close()
             rest = split["pool_obs_reward"] + split["kernel"] + split["setup"] + split["engine_rest"]
             self.replays.append(
-                dict(env_steps=env_steps, seconds=seconds, cpu=replay_cpu, lanes_rest=rest / split["physics"])
+                dict(
+                    env_steps=env_steps,
+                    seconds=seconds,
+                    cpu=replay_cpu,
+                    lanes_rest=rest / split["physics"],
+                    lanes_physics_us=split["physics"],
+                    # the recorded evaluation's process CPU that no lane thread spent (main thread,
+                    # Taichi's and MuJoCo's threads)
+                    outside_lanes_us=record_cpu_us - split["physics"] - rest,
+                )
             )
             self.inserted.append((time.perf_counter() - wall_start, time.process_time() - cpu_start))
             return result
@@ -114,6 +125,13 @@ def measure(
             replay_cpu_us=replay["cpu"] * 1e6 / replay["env_steps"],
         )
         row["lanes_rest_share"] = replay["lanes_rest"]
+        # where the engine's CPU over the replay's goes, each part per us of the replay's CPU: the same
+        # physics stepped in the lanes, the lanes' other work, the threads outside the lanes (these
+        # three from the recorded evaluation) and the remainder (the loop's own work, drift)
+        replay_us = row["replay_cpu_us"]
+        row["physics_in_lanes_over_replay"] = replay["lanes_physics_us"] / replay_us - 1.0
+        row["lanes_rest_over_replay"] = replay["lanes_rest"] * replay["lanes_physics_us"] / replay_us
+        row["outside_lanes_over_replay"] = replay["outside_lanes_us"] / replay_us
         row["ratio"] = row["engine"] / row["replay"]
         row["cpu_ratio"] = row["engine_cpu_us"] / row["replay_cpu_us"]
         rows.append(row)
@@ -144,7 +162,18 @@ def measure(
         medians_from_generation=counted[0]["generation"],
         median={
             key: statistics.median(row[key] for row in counted)
-            for key in ("engine", "replay", "ratio", "engine_cpu_us", "replay_cpu_us", "cpu_ratio", "lanes_rest_share")
+            for key in (
+                "engine",
+                "replay",
+                "ratio",
+                "engine_cpu_us",
+                "replay_cpu_us",
+                "cpu_ratio",
+                "lanes_rest_share",
+                "physics_in_lanes_over_replay",
+                "lanes_rest_over_replay",
+                "outside_lanes_over_replay",
+            )
         },
     )
 
@@ -176,5 +205,12 @@ def format_report(report: dict) -> str:
         "alone, right after it. Ratios are medians of the per-generation ratios. Lanes, all but physics: "
         "the lanes' CPU outside MuJoCo's step as a share of the CPU in it, from the recorded evaluation "
         "(one run, so no drift between two runs in it).",
+        "",
+        "Where the evolve's CPU over its replay's goes (medians, % of the replay's CPU; the first three from "
+        "the recorded evaluation, which ran right before the replay): the same physics stepped in the lanes "
+        f"{100 * median['physics_in_lanes_over_replay']:+.1f} %, the lanes' other work "
+        f"{100 * median['lanes_rest_over_replay']:+.1f} %, threads outside the lanes "
+        f"{100 * median['outside_lanes_over_replay']:+.1f} %; the evolve's total "
+        f"{100 * (median['cpu_ratio'] - 1):+.1f} % (the rest: the loop's own work and the minutes between).",
     ]
     return "\n".join(lines)

@@ -31,6 +31,9 @@ def test_the_paired_run_is_the_real_run(tmp_path):
         assert row["env_steps"] == logged["env_steps"] == population * steps  # Hopper autoresets: all steps
         for key in ("engine", "replay", "engine_cpu_us", "replay_cpu_us", "ratio", "cpu_ratio"):
             assert row[key] > 0
+        # the attribution's parts: the in-lane physics is a real CPU time, the lanes' other work too
+        assert row["physics_in_lanes_over_replay"] > -1.0 and row["lanes_rest_over_replay"] > 0
+        assert abs(row["outside_lanes_over_replay"]) < 10
     assert report["medians_from_generation"] == 2
 
 
