@@ -29,6 +29,8 @@ import numpy as np
 
 from .ways import Replay, engine_config, quiet_native_output, record_evaluation
 
+_NOT_MEASURES = ("generation", "env_steps")
+
 
 def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs: dict):
     from engine.backends.local import LocalBackend
@@ -74,8 +76,8 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
                     env_steps=env_steps,
                     seconds=seconds,
                     cpu=replay_cpu,
-                    lanes_rest=rest / split["physics"],
                     lanes_physics_us=split["physics"],
+                    lanes_rest_us=rest,
                     # the recorded evaluation's process CPU that no lane thread spent (main thread,
                     # Taichi's and MuJoCo's threads)
                     outside_lanes_us=record_cpu_us - split["physics"] - rest,
@@ -124,13 +126,13 @@ def measure(
             engine_cpu_us=cpu * 1e6 / env_steps,
             replay_cpu_us=replay["cpu"] * 1e6 / replay["env_steps"],
         )
-        row["lanes_rest_share"] = replay["lanes_rest"]
+        row["lanes_rest_share"] = replay["lanes_rest_us"] / replay["lanes_physics_us"]
         # where the engine's CPU over the replay's goes, each part per us of the replay's CPU: the same
         # physics stepped in the lanes, the lanes' other work, the threads outside the lanes (these
         # three from the recorded evaluation) and the remainder (the loop's own work, drift)
         replay_us = row["replay_cpu_us"]
         row["physics_in_lanes_over_replay"] = replay["lanes_physics_us"] / replay_us - 1.0
-        row["lanes_rest_over_replay"] = replay["lanes_rest"] * replay["lanes_physics_us"] / replay_us
+        row["lanes_rest_over_replay"] = replay["lanes_rest_us"] / replay_us
         row["outside_lanes_over_replay"] = replay["outside_lanes_us"] / replay_us
         row["ratio"] = row["engine"] / row["replay"]
         row["cpu_ratio"] = row["engine_cpu_us"] / row["replay_cpu_us"]
@@ -143,9 +145,9 @@ def measure(
             )
 
     with contextlib.ExitStack() as stack:
-        # a kept run needs no temporary folder
-        folder = Path(out) if out is not None else None
-        if folder is None:
+        if out is not None:  # a kept run needs no temporary folder
+            folder = Path(out)
+        else:
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="han-bench-evolve-"))) / "run"
         ends.append((time.perf_counter(), time.process_time()))
         evolve(config, folder, on_generation=on_generation, backend=backend)
@@ -160,21 +162,8 @@ def measure(
         seed=seed,
         rows=rows,
         medians_from_generation=counted[0]["generation"],
-        median={
-            key: statistics.median(row[key] for row in counted)
-            for key in (
-                "engine",
-                "replay",
-                "ratio",
-                "engine_cpu_us",
-                "replay_cpu_us",
-                "cpu_ratio",
-                "lanes_rest_share",
-                "physics_in_lanes_over_replay",
-                "lanes_rest_over_replay",
-                "outside_lanes_over_replay",
-            )
-        },
+        # every per-generation measure but the generation's number and size
+        median={key: statistics.median(row[key] for row in counted) for key in rows[0] if key not in _NOT_MEASURES},
     )
 
 
