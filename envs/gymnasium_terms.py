@@ -28,7 +28,7 @@ def control_cost(actions: np.ndarray, weight: float) -> np.ndarray:
     Gymnasium computes it on the float32 action, so the sum and the product are float32 there;
     numpy's row reduction here rounds exactly as its reduction of each row alone does.
     """
-    return weight * np.sum(np.square(actions), axis=1)
+    return weight * np.add.reduce(np.square(actions), axis=1)  # np.sum's own reduction, without its wrapper
 
 
 def reset_noise(

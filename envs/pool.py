@@ -25,6 +25,7 @@ other simulations.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -175,7 +176,7 @@ class Pool:
             return obs, reward, terminated
         # one reduction: a finite sum means every action is finite (a NaN or inf makes it non-finite;
         # an overflowing sum of finite actions only sends them to the exact test below)
-        finite = None if np.isfinite(np.add.reduce(actions, axis=None)) else np.isfinite(actions).all(axis=1)
+        finite = None if math.isfinite(np.add.reduce(actions, axis=None)) else np.isfinite(actions).all(axis=1)
         if finite is None or finite.all():
             self._step(actions, ids, obs, reward, terminated)
             return obs, reward, terminated
@@ -212,11 +213,17 @@ class Pool:
         # MuJoCo resets a diverging simulation's data (mj_checkPos/Vel/Acc), so its clock restarts;
         # its warning counters rise too, but only the first time (they stay at 1 until a reset)
         sel = self._all if ids is None else ids
-        unstable = frame.time - time_before < self._restarted_below
         rose = sims.warnings_rose(warnings_before)
-        if rose is not None:
-            unstable |= rose[sel]
-        self._flags["physics_warning"][slice(None) if ids is None else ids] = unstable
+        if ids is None:  # written in place: the usual step
+            unstable = self._flags["physics_warning"]
+            np.less(np.subtract(frame.time, time_before, out=time_before), self._restarted_below, out=unstable)
+            if rose is not None:
+                unstable |= rose
+        else:
+            unstable = frame.time - time_before < self._restarted_below
+            if rose is not None:
+                unstable |= rose[sel]
+            self._flags["physics_warning"][ids] = unstable
         if len(failed):
             self._flags["physics_error"][failed] = True
             terminated[np.searchsorted(sel, failed)] = True

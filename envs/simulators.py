@@ -126,11 +126,12 @@ class Simulations:
         """nstep mj_steps; returns the ids of the simulations in which MuJoCo raised."""
         raise NotImplementedError
 
-    def warning_snapshot(self) -> np.ndarray | None:
-        """A copy of MuJoCo's warning counters (N, warnings), or None if they are not tracked."""
+    def warning_snapshot(self) -> bytes | None:
+        """MuJoCo's warning counters (N, warnings) as they are now, for `warnings_rose`; None if
+        they are not tracked."""
         return None
 
-    def warnings_rose(self, snapshot: np.ndarray | None) -> np.ndarray | None:
+    def warnings_rose(self, snapshot: bytes | None) -> np.ndarray | None:
         """(N,) bool: the simulations whose warning total rose since `snapshot`; None when no
         counter changed at all (the usual step: one cheap comparison instead of two row sums)."""
         return None
@@ -177,13 +178,16 @@ class BatchSimulations(Simulations):
         return self._call(lambda: self._batch.step(ids, nstep=nstep))
 
     def warning_snapshot(self):
-        return self._warning_numbers.copy()
+        # their bytes: a copy and a memcmp tell "no change" (every step but a diverging one) at a
+        # fraction of an elementwise comparison's cost
+        return self._warning_numbers.tobytes()
 
     def warnings_rose(self, snapshot):
         now = self._warning_numbers
-        if snapshot is None or not np.not_equal(now, snapshot).any():
+        if snapshot is None or now.tobytes() == snapshot:
             return None
-        return now.sum(axis=1) > snapshot.sum(axis=1)
+        before = np.frombuffer(snapshot, now.dtype).reshape(now.shape)
+        return now.sum(axis=1) > before.sum(axis=1)
 
 
 class DataSimulations(Simulations):

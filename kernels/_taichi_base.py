@@ -2,6 +2,7 @@
 the launch path of the step kernels."""
 
 import math
+import operator
 import time
 
 import numpy as np
@@ -137,9 +138,11 @@ class FastLaunch:
         self._kinds = tuple(kinds)
         self._arrays = tuple(i for i, kind in enumerate(self._kinds) if kind == "array")
         self._ints = tuple(i for i, kind in enumerate(self._kinds) if kind != "array")
+        self._int_keys = tuple(((i,), i) for i in self._ints)  # Taichi's argument key, the position
         self._checked = False
         # the last launch's context, and the arrays it points at (held, so that their memory stays)
         self._context_arrays: tuple = ()
+        self._context_ints: list = []
         self._last_context = None
         self._compiled = None
         try:
@@ -172,21 +175,23 @@ class FastLaunch:
     def _context(self, args):
         """The launch context for args. A policy steps the same buffers every call, so the last
         context is reused while its arrays are the same objects (setting an array argument costs
-        ~10 us, a launch's kernel ~50 us for a few hundred individuals); only the ints are set anew.
-        The held references keep those arrays' memory in place (numpy refuses to resize them)."""
-        arrays = tuple(args[i] for i in self._arrays)
+        ~10 us, a launch's kernel ~50 us for a few hundred individuals), and only the ints that
+        changed are set anew (the context keeps the others). The held references keep those arrays'
+        memory in place (numpy refuses to resize them)."""
+        arrays = tuple([args[i] for i in self._arrays])
         context = self._last_context
-        if (
-            context is None
-            or len(arrays) != len(self._context_arrays)
-            or any(a is not b for a, b in zip(arrays, self._context_arrays))
-        ):
+        if context is None or not all(map(operator.is_, arrays, self._context_arrays)):
             context = self._fast[0].make_launch_context()
             for index, value in zip(self._arrays, arrays):
                 context.set_arg_external_array_with_shape((index,), value.ctypes.data, value.nbytes, value.shape, 0)
             self._last_context, self._context_arrays = context, arrays
-        for index in self._ints:
-            context.set_arg_int((index,), int(args[index]))
+            self._context_ints = [None] * len(self._int_keys)
+        held = self._context_ints
+        for k, (key, index) in enumerate(self._int_keys):
+            value = int(args[index])
+            if held[k] != value:
+                context.set_arg_int(key, value)
+                held[k] = value
         return context
 
 
@@ -346,6 +351,10 @@ class TaichiPolicy:
         return FastLaunch(kernel, example_args, kinds)
 
     def _check_obs(self, obs, width: int) -> np.ndarray:
+        # the usual call (the rollout's own buffer) passes as it is, without numpy's dtype tests
+        if type(obs) is np.ndarray and obs.dtype == self.np_dtype and obs.flags.c_contiguous:
+            if obs.shape == (self.population, width):
+                return obs
         obs = np.asarray(obs)
         if obs.shape != (self.population, width):
             raise ValueError(f"obs must have shape ({self.population}, {width}); got {obs.shape}")
