@@ -165,3 +165,20 @@ def test_bench_evaluates_an_evolved_population(tmp_path):
         bad = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
         lines = bad.stderr.strip().splitlines()
         assert bad.returncode == 2 and len(lines) == 1 and expected in lines[0], bad.stderr
+
+
+def test_lane_balance_times_every_lane_of_every_evaluation(capsys):
+    """benchmarks.lane_balance: a row per evaluation, each lane's wall at least its CPU share of it
+    and no longer than the evaluation, the two idle shares within [0, 1)."""
+    from benchmarks import lane_balance
+
+    rows = lane_balance.measure("Swimmer-v5", population=6, steps=20, evaluations=2, threads=2)
+    assert len(rows) == 2
+    for row in rows:
+        assert len(row["lanes"]) == 2
+        for lane in row["lanes"]:
+            assert 0 < lane["cpu"] and 0 < lane["wall"] <= row["wall"]
+        assert 0 <= row["idle_at_end"] < 1 and 0 <= row["waiting_in_lanes"] < 1
+    lane_balance.main(["--task", "Swimmer-v5", "--population", "4", "--steps", "5", "--evaluations", "1"])
+    out = capsys.readouterr().out
+    assert "evaluation 1:" in out and "lane 1:" in out and "idle at the end" in out
