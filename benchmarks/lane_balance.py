@@ -21,14 +21,15 @@ import time
 
 import numpy as np
 
+from .throughput.measure import priming_norm
 from .throughput.ways import engine_config, quiet_native_output
 
 
 def measure(task: str, population: int, steps: int, evaluations: int, threads: int, seed: int = 0) -> list[dict]:
     """One row per evaluation: its wall seconds, each lane's wall and CPU seconds, and the shares."""
     from engine.evaluate import Evaluator
-    from engine.normalization import RunningNorm
 
+    norm, _ = priming_norm(task, steps, seed)
     config = engine_config(task, population, threads, steps, seed)
     with quiet_native_output():
         evaluator = Evaluator(config, population, threads=threads)
@@ -43,8 +44,6 @@ def measure(task: str, population: int, steps: int, evaluations: int, threads: i
 
             lane.run = timed  # an instance attribute over the method, for this evaluator only
         rng = np.random.default_rng([seed, 0x1A7E])
-        norm = RunningNorm(evaluator.obs_dim)
-        norm.update(rng.normal(size=(64, evaluator.obs_dim)))
         rows = []
         for generation in range(evaluations):
             genomes = rng.uniform(-1.0, 1.0, (population, evaluator.genome_size))

@@ -214,15 +214,12 @@ class Pool:
         # its warning counters rise too, but only the first time (they stay at 1 until a reset)
         sel = self._all if ids is None else ids
         rose = sims.warnings_rose(warnings_before)
-        if ids is None:  # written in place: the usual step
-            unstable = self._flags["physics_warning"]
-            np.less(np.subtract(frame.time, time_before, out=time_before), self._restarted_below, out=unstable)
-            if rose is not None:
-                unstable |= rose
-        else:
-            unstable = frame.time - time_before < self._restarted_below
-            if rose is not None:
-                unstable |= rose[sel]
+        # into the flags themselves when every simulation stepped (time_before is a copy, reusable)
+        unstable = self._flags["physics_warning"] if ids is None else np.empty(len(ids), bool)
+        np.less(np.subtract(frame.time, time_before, out=time_before), self._restarted_below, out=unstable)
+        if rose is not None:
+            unstable |= rose[sel]
+        if ids is not None:
             self._flags["physics_warning"][ids] = unstable
         if len(failed):
             self._flags["physics_error"][failed] = True

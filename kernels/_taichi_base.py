@@ -137,8 +137,8 @@ class FastLaunch:
         self._kernel = kernel
         self._kinds = tuple(kinds)
         self._arrays = tuple(i for i, kind in enumerate(self._kinds) if kind == "array")
-        self._ints = tuple(i for i, kind in enumerate(self._kinds) if kind != "array")
-        self._int_keys = tuple(((i,), i) for i in self._ints)  # Taichi's argument key, the position
+        # (Taichi's argument key, the position) of each int argument
+        self._int_keys = tuple(((i,), i) for i, kind in enumerate(self._kinds) if kind != "array")
         self._checked = False
         # the last launch's context, and the arrays it points at (held, so that their memory stays)
         self._context_arrays: tuple = ()
