@@ -182,3 +182,21 @@ def test_lane_balance_times_every_lane_of_every_evaluation(capsys):
     lane_balance.main(["--task", "Swimmer-v5", "--population", "4", "--steps", "5", "--evaluations", "1"])
     out = capsys.readouterr().out
     assert "evaluation 1:" in out and "lane 1:" in out and "idle at the end" in out
+
+
+def test_lane_profile_sections_add_up_to_the_lane(capsys):
+    """benchmarks.lane_profile: every section non-negative, physics and the kernel present, the
+    sections summing to the lane's whole run, the warm kernel timed; main prints every section."""
+    from benchmarks import lane_profile
+
+    result = lane_profile.measure("Hopper-v5", sims=4, steps=30, rounds=1, kernel_steps=8)
+    s = result["sections"]
+    assert set(s) == {key for key, _ in lane_profile.SECTIONS} | {"all"}
+    assert s["physics"] > 0 and s["kernel"] > 0 and s["observation"] > 0 and s["reward"] > 0
+    assert all(s[key] >= 0 for key in s), s
+    parts = sum(s[key] for key, _ in lane_profile.SECTIONS)
+    assert abs(parts - s["all"]) <= 1e-6 * s["all"]
+    assert 0 < result["lane_steps"] <= 30 and result["kernel_warm"] > 0
+    lane_profile.main(["--task", "Swimmer-v5", "--sims", "2", "--steps", "5", "--rounds", "1"])
+    out = capsys.readouterr().out
+    assert all(label in out for _, label in lane_profile.SECTIONS) and "warm caches" in out

@@ -1,0 +1,146 @@
+"""Where one lane's CPU goes per control step, section by section, and its kernel on warm caches.
+
+    python -m benchmarks.lane_profile [--task HalfCheetah-v5] [--sims 256] [--steps 300] [--rounds 3]
+
+One lane (one thread, as each of the evaluator's lanes) evaluates `sims` U(-1, 1) genomes of
+condition E with a primed normalizer, `rounds` times after a warm-up evaluation; each section's
+thread CPU is summed over the evaluation and printed in us per lane-step (median over the rounds)
+and as a share of the physics: MuJoCo's step; the task's `_get_obs` and `_get_reward`; the rest of
+`Pool.step` (action checks, warning counters, flags, extras); the policy kernel; the rest of
+`Rollout.act` (normalization, clipping); the observation statistics; `Rollout.end_episodes`; and
+the rest of the lane (resets, genomes, W0 once per rollout, the loop itself).
+
+`bench` splits a lane's time in four coarser parts; this is for finding what a task or a kernel
+costs inside a lane. The last line steps the same kernel back to back on the lane's last
+observations (warm caches, whole cycles of `update_every`): in a lane it runs right after MuJoCo
+has stepped every simulation and pays for the memory that evicted (its genomes, weights and
+averaging buffers), which the ratio of the two times shows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from .throughput.measure import priming_norm
+from .throughput.ways import engine_config, quiet_native_output
+
+#: (key, label) of the printed sections, in order; "all" is the lane's whole run.
+SECTIONS = (
+    ("physics", "physics (MuJoCo's step)"),
+    ("observation", "task _get_obs"),
+    ("reward", "task _get_reward"),
+    ("pool", "rest of Pool.step"),
+    ("kernel", "policy kernel"),
+    ("act", "normalization, clipping"),
+    ("statistics", "observation statistics"),
+    ("episodes", "end_episodes"),
+    ("lane", "rest of the lane"),
+)
+
+
+def _clock(owner, name: str, totals: dict, key: str, calls: str | None = None) -> None:
+    """Replace owner.name by a wrapper adding its thread CPU to totals[key] (an instance attribute),
+    and counting its calls in totals[calls]."""
+    inner = getattr(owner, name)
+
+    def clocked(*args, **kwargs):
+        if calls is not None:
+            totals[calls] += 1
+        start = time.thread_time_ns()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            totals[key] += time.thread_time_ns() - start
+
+    setattr(owner, name, clocked)
+
+
+def measure(task: str, sims: int, steps: int, rounds: int, seed: int = 0, kernel_steps: int = 400) -> dict:
+    """{"sections": {key: us per lane-step}, "lane_steps", "kernel_warm": us per step warm}."""
+    from engine.evaluate import Evaluator
+
+    norm, _ = priming_norm(task, steps, seed)
+    with quiet_native_output():
+        evaluator = Evaluator(engine_config(task, sims, 1, steps, seed), sims, threads=1)
+    try:
+        (lane,) = evaluator.lanes
+        pool, policy, rollout = lane.pool, lane.policy, lane.rollout
+        totals = dict.fromkeys(["physics", "observation", "reward", "pool_all", "kernel", "act_all"], 0)
+        totals.update(dict.fromkeys(["statistics", "episodes", "all", "lane_steps"], 0))
+        _clock(pool.sims, "step", totals, "physics")
+        _clock(pool.task, "_get_obs", totals, "observation")
+        _clock(pool.task, "_get_reward", totals, "reward")
+        _clock(pool, "step", totals, "pool_all", calls="lane_steps")
+        _clock(policy, "step", totals, "kernel")
+        _clock(rollout, "act", totals, "act_all")
+        _clock(lane.seen, "add", totals, "statistics")
+        _clock(lane.seen, "add_live", totals, "statistics")
+        _clock(rollout, "end_episodes", totals, "episodes")
+        _clock(lane, "run", totals, "all")
+        genomes = np.random.default_rng([seed, 0x1A9E]).uniform(-1.0, 1.0, (sims, evaluator.genome_size))
+        per_round: list[dict] = []
+        lane_steps = 0
+        for k in range(rounds + 1):  # the first evaluation warms up (allocations, caches of the run)
+            for key in totals:
+                totals[key] = 0
+            evaluator.evaluate(genomes, 1, norm)
+            if k == 0:
+                continue
+            lane_steps = max(1, totals["lane_steps"])
+            t = {key: value / 1e3 / lane_steps for key, value in totals.items()}
+            per_round.append(
+                {
+                    "physics": t["physics"],
+                    "observation": t["observation"],
+                    "reward": t["reward"],
+                    "pool": t["pool_all"] - t["physics"] - t["observation"] - t["reward"],
+                    "kernel": t["kernel"],
+                    "act": t["act_all"] - t["kernel"],
+                    "statistics": t["statistics"],
+                    "episodes": t["episodes"],
+                    "lane": t["all"] - t["pool_all"] - t["act_all"] - t["statistics"] - t["episodes"],
+                    "all": t["all"],
+                }
+            )
+        sections = {key: statistics.median(r[key] for r in per_round) for key in per_round[0]}
+        # the same kernel back to back (its state runs on; the next evaluation resets it)
+        cycle = max(1, int(getattr(policy, "update_every", 1)))
+        repeats = max(cycle, kernel_steps // cycle * cycle)
+        obs, actions = rollout.policy_obs, rollout.actions
+        totals["kernel"] = 0
+        for _ in range(repeats):
+            policy.step(obs, out=actions)
+        return {"sections": sections, "lane_steps": lane_steps, "kernel_warm": totals["kernel"] / 1e3 / repeats}
+    finally:
+        evaluator.close()
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="HalfCheetah-v5")
+    parser.add_argument("--sims", type=int, default=256, help="simulations of the lane (one repeat each)")
+    parser.add_argument("--steps", type=int, default=300, help="steps per rollout")
+    parser.add_argument("--rounds", type=int, default=3, help="measured evaluations (after one warm-up)")
+    args = parser.parse_args(argv)
+    result = measure(args.task, args.sims, args.steps, args.rounds)
+    s = result["sections"]
+    physics = s["physics"]
+    print(
+        f"{args.task}: one lane of {args.sims} simulations, {args.steps} steps, thread CPU per lane-step "
+        f"(us, median of {args.rounds} evaluations) and as % of the physics"
+    )
+    for key, label in SECTIONS:
+        share = "" if key == "physics" else f"  {100 * s[key] / physics:6.2f} %"
+        print(f"  {label:26s} {s[key]:9.1f}{share}")
+    rest = s["all"] - physics
+    print(f"  {'all but physics':26s} {rest:9.1f}  {100 * rest / physics:6.2f} %")
+    warm = result["kernel_warm"]
+    print(f"  the kernel back to back on warm caches: {warm:.1f} us per step ({s['kernel'] / warm:.1f}x in the lane)")
+
+
+if __name__ == "__main__":
+    main()
