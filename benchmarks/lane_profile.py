@@ -69,8 +69,8 @@ def measure(task: str, sims: int, steps: int, rounds: int, seed: int = 0, kernel
     try:
         (lane,) = evaluator.lanes
         pool, policy, rollout = lane.pool, lane.policy, lane.rollout
-        totals = dict.fromkeys(["physics", "observation", "reward", "pool_all", "kernel", "act_all"], 0)
-        totals.update(dict.fromkeys(["statistics", "episodes", "all", "lane_steps"], 0))
+        clocks = ("physics", "observation", "reward", "pool_all", "kernel", "act_all", "statistics", "episodes", "all")
+        totals = dict.fromkeys((*clocks, "lane_steps"), 0)
         _clock(pool.sims, "step", totals, "physics")
         _clock(pool.task, "_get_obs", totals, "observation")
         _clock(pool.task, "_get_reward", totals, "reward")
@@ -91,7 +91,7 @@ def measure(task: str, sims: int, steps: int, rounds: int, seed: int = 0, kernel
             if k == 0:
                 continue
             lane_steps = max(1, totals["lane_steps"])
-            t = {key: value / 1e3 / lane_steps for key, value in totals.items()}
+            t = {key: totals[key] / 1e3 / lane_steps for key in clocks}
             per_round.append(
                 {
                     "physics": t["physics"],
