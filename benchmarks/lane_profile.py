@@ -1,6 +1,7 @@
-"""Where one lane's CPU goes per control step, section by section, and its kernel on warm caches.
+"""Where one lane's CPU goes per control step, section by section, and what cold caches cost it.
 
     python -m benchmarks.lane_profile [--task HalfCheetah-v5] [--sims 256] [--steps 300] [--rounds 3]
+        [--kernel-steps 400]
 
 One lane (one thread, as each of the evaluator's lanes) evaluates `sims` U(-1, 1) genomes of
 condition E with a primed normalizer, `rounds` times after a warm-up evaluation; each section's
@@ -11,10 +12,15 @@ and as a share of the physics: MuJoCo's step; the task's `_get_obs` and `_get_re
 the rest of the lane (resets, genomes, W0 once per rollout, the loop itself).
 
 `bench` splits a lane's time in four coarser parts; this is for finding what a task or a kernel
-costs inside a lane. The last line steps the same kernel back to back on the lane's last
-observations (warm caches, whole cycles of `update_every`): in a lane it runs right after MuJoCo
-has stepped every simulation and pays for the memory that evicted (its genomes, weights and
-averaging buffers), which the ratio of the two times shows.
+costs inside a lane. The last lines step the same kernel on the lane's last observations (whole
+cycles of `update_every`): back to back (warm caches), and after idle gaps (the thread spinning
+on the clock, touching almost no memory). In a lane it runs once per lane-step, milliseconds of
+physics after its last call, and pays for whatever of its state (genomes, weights, averaging
+buffers) the caches lost meanwhile; the gaps show how much of that is time alone (caches shared
+with other cores or tenants) rather than the physics' own memory. The task's `_get_obs` is timed
+the same way, right after a physics step of every simulation and then again at once on the same
+state: the difference is what its code and data (the interpreter's and numpy's included) cost
+coming back into the caches.
 """
 
 from __future__ import annotations
@@ -27,6 +33,9 @@ import numpy as np
 
 from .throughput.measure import priming_norm
 from .throughput.ways import engine_config, quiet_native_output
+
+#: Idle gaps (ms) before each kernel step in the cache-decay measurement.
+GAPS_MS = (0.25, 1.0, 2.0, 8.0)
 
 #: (key, label) of the printed sections, in order; "all" is the lane's whole run.
 SECTIONS = (
@@ -59,8 +68,36 @@ def _clock(owner, name: str, totals: dict, key: str, calls: str | None = None) -
     setattr(owner, name, clocked)
 
 
+def _spin(ns: int) -> None:
+    """Keep the thread busy for ns without touching memory beyond the interpreter's own."""
+    end = time.perf_counter_ns() + ns
+    while time.perf_counter_ns() < end:
+        pass
+
+
+def _observation_after_physics(pool, steps: int, seed: int) -> tuple[float, float]:
+    """Median us of the task's `_get_obs` over every simulation right after each of `steps` physics
+    steps (random controls), and of the same call repeated at once."""
+    from envs.task import Frame
+
+    rng = np.random.default_rng([seed, 0x0B5])
+    task, sims = pool.task, pool.sims
+    out = np.empty((pool.num_envs, pool.obs_dim))
+    after, again = [], []
+    for _ in range(steps):
+        sims.ctrl[...] = rng.uniform(-1.0, 1.0, sims.ctrl.shape)
+        sims.step(None, task.frame_skip)
+        for times in (after, again):
+            start = time.perf_counter_ns()
+            task._get_obs(Frame(sims, None), out)
+            times.append(time.perf_counter_ns() - start)
+    return statistics.median(after) / 1e3, statistics.median(again) / 1e3
+
+
 def measure(task: str, sims: int, steps: int, rounds: int, seed: int = 0, kernel_steps: int = 400) -> dict:
-    """{"sections": {key: us per lane-step}, "lane_steps", "kernel_warm": us per step warm}."""
+    """{"sections": {key: us per lane-step}, "lane_steps", "kernel_warm": us per step warm,
+    "kernel_after_gap": {gap in ms: us per step after that idle gap}, "observation_after_physics"
+    and "observation_again": us of `_get_obs` right after a physics step and repeated at once}."""
     from engine.evaluate import Evaluator
 
     norm, _ = priming_norm(task, steps, seed)
@@ -114,7 +151,24 @@ def measure(task: str, sims: int, steps: int, rounds: int, seed: int = 0, kernel
         totals["kernel"] = 0
         for _ in range(repeats):
             policy.step(obs, out=actions)
-        return {"sections": sections, "lane_steps": lane_steps, "kernel_warm": totals["kernel"] / 1e3 / repeats}
+        warm = totals["kernel"] / 1e3 / repeats
+        after_gap = {}
+        for gap in GAPS_MS:
+            totals["kernel"] = 0
+            for _ in range(repeats):
+                _spin(int(gap * 1e6))
+                policy.step(obs, out=actions)
+            after_gap[gap] = totals["kernel"] / 1e3 / repeats
+        # the lane's simulations, stepped on from where the last evaluation left them
+        observation_after, observation_again = _observation_after_physics(pool, max(1, kernel_steps // 4), seed)
+        return {
+            "sections": sections,
+            "lane_steps": lane_steps,
+            "kernel_warm": warm,
+            "kernel_after_gap": after_gap,
+            "observation_after_physics": observation_after,
+            "observation_again": observation_again,
+        }
     finally:
         evaluator.close()
 
@@ -125,8 +179,9 @@ def main(argv=None) -> None:
     parser.add_argument("--sims", type=int, default=256, help="simulations of the lane (one repeat each)")
     parser.add_argument("--steps", type=int, default=300, help="steps per rollout")
     parser.add_argument("--rounds", type=int, default=3, help="measured evaluations (after one warm-up)")
+    parser.add_argument("--kernel-steps", type=int, default=400, help="kernel steps per warm or gap measurement")
     args = parser.parse_args(argv)
-    result = measure(args.task, args.sims, args.steps, args.rounds)
+    result = measure(args.task, args.sims, args.steps, args.rounds, kernel_steps=args.kernel_steps)
     s = result["sections"]
     physics = s["physics"]
     print(
@@ -140,6 +195,18 @@ def main(argv=None) -> None:
     print(f"  {'all but physics':26s} {rest:9.1f}  {100 * rest / physics:6.2f} %")
     warm = result["kernel_warm"]
     print(f"  the kernel back to back on warm caches: {warm:.1f} us per step ({s['kernel'] / warm:.1f}x in the lane)")
+    gaps = result["kernel_after_gap"]
+    print(
+        "  the kernel after idle gaps of "
+        + " / ".join(f"{gap:g}" for gap in gaps)
+        + " ms: "
+        + " / ".join(f"{us:.1f}" for us in gaps.values())
+        + f" us per step (the lane's step: {physics / 1e3:.1f} ms of physics)"
+    )
+    print(
+        f"  task _get_obs right after a physics step / repeated at once: {result['observation_after_physics']:.1f}"
+        f" / {result['observation_again']:.1f} us"
+    )
 
 
 if __name__ == "__main__":

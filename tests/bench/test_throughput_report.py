@@ -186,7 +186,8 @@ def test_lane_balance_times_every_lane_of_every_evaluation(capsys):
 
 def test_lane_profile_sections_add_up_to_the_lane(capsys):
     """benchmarks.lane_profile: every section non-negative, physics and the kernel present, the
-    sections summing to the lane's whole run, the warm kernel timed; main prints every section."""
+    sections summing to the lane's whole run, the warm kernel timed, also after each idle gap, and
+    `_get_obs` after the physics and again; main prints every section."""
     from benchmarks import lane_profile
 
     result = lane_profile.measure("Hopper-v5", sims=4, steps=30, rounds=1, kernel_steps=8)
@@ -197,6 +198,10 @@ def test_lane_profile_sections_add_up_to_the_lane(capsys):
     parts = sum(s[key] for key, _ in lane_profile.SECTIONS)
     assert abs(parts - s["all"]) <= 1e-6 * s["all"]
     assert 0 < result["lane_steps"] <= 30 and result["kernel_warm"] > 0
-    lane_profile.main(["--task", "Swimmer-v5", "--sims", "2", "--steps", "5", "--rounds", "1"])
+    assert tuple(result["kernel_after_gap"]) == lane_profile.GAPS_MS
+    assert all(us > 0 for us in result["kernel_after_gap"].values())
+    assert result["observation_after_physics"] > 0 and result["observation_again"] > 0
+    lane_profile.main(["--task", "Swimmer-v5", "--sims", "2", "--steps", "5", "--rounds", "1", "--kernel-steps", "4"])
     out = capsys.readouterr().out
-    assert all(label in out for _, label in lane_profile.SECTIONS) and "warm caches" in out
+    assert all(label in out for _, label in lane_profile.SECTIONS) and "warm caches" in out and "idle gaps" in out
+    assert "repeated at once" in out
