@@ -20,6 +20,8 @@ from engine.evolve import comparable_log, evolve
 from engine.normalization import RunningNorm
 from tests.helpers import ROOT, run_cli
 
+pytestmark = pytest.mark.xdist_group("ray")  # one xdist worker runs every test that starts Ray
+
 # Rollouts long enough (a shard takes ~1 s here) that a generation is still running when a test
 # kills a node.
 OPTIONS = {

@@ -331,6 +331,7 @@ def test_the_isolated_command_sees_only_loopback_and_keeps_its_exit_code():
 
 
 @needs_isolation
+@pytest.mark.xdist_group("ray")  # it counts listening ports and Ray processes: no other Ray test beside it
 def test_private_ray_opens_no_port_here_and_dies_with_a_killed_driver(tmp_path):
     pytest.importorskip("ray")
     before, ray_before = _listening_ports(), set(_ray_processes())

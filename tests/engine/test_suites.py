@@ -123,6 +123,7 @@ def test_a_killed_suite_skips_finished_cells_and_resumes_the_unfinished_one(tmp_
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")
 def test_ray_runs_the_cells_concurrently_with_the_local_logs(tmp_path):
     pytest.importorskip("ray")
     spec = write_spec(tmp_path)
