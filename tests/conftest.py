@@ -2,8 +2,9 @@
 cannot pin the whole session to one thread (and the serial-vs-parallel kernel tests always run).
 
 `pytest -q` runs the tests in pytest-xdist workers (pyproject's addopts; `-n 0` runs them in this
-process). Each module's tests stay on one worker, so module-scoped fixtures (the tiny runs the
-analysis tests evolve, a Ray cluster) are built once; the tests that start Ray share one group,
+process). The tests of a module with module-scoped fixtures (the tiny runs the analysis tests
+evolve, a Ray cluster) stay on one worker, so those are built once, and every other test goes to
+whichever worker is free; the tests that start Ray share one group,
 `xdist_group("ray")`, because one of them counts the machine's listening ports and Ray processes.
 """
 
@@ -15,8 +16,8 @@ import kernels
 
 kernels.init()
 
-#: Workers for `-n auto`: one per core, at most 8 (a module stays on one worker, so beyond a few
-#: workers the longest module, tests/engine/test_evaluation.py, sets the time anyway).
+#: Workers for `-n auto`: one per core, at most 8 (each starts Taichi and compiles or loads the
+#: kernels its tests use; beyond 8 the modules that stay on one worker set the time anyway).
 MAX_WORKERS = 8
 
 
@@ -28,5 +29,14 @@ def pytest_xdist_auto_num_workers(config):
 
 def pytest_collection_modifyitems(items):
     for item in items:
-        if item.get_closest_marker("xdist_group") is None:
+        if item.get_closest_marker("xdist_group") is None and _shares_a_module_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+
+
+def _shares_a_module_fixture(item) -> bool:
+    """Whether the test uses a fixture built once per module (or class, or package): such a
+    module's tests stay on one worker; every other test goes wherever a worker is free."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return True
+    return any(d.scope in ("module", "class", "package") for defs in info.name2fixturedefs.values() for d in defs)
