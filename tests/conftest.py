@@ -4,15 +4,13 @@ cannot pin the whole session to one thread (and the serial-vs-parallel kernel te
 `pytest -q` runs the tests in pytest-xdist workers (pyproject's addopts; `-n 0` runs them in this
 process). The tests of a module with module-scoped fixtures (the tiny runs the analysis tests
 evolve, a Ray cluster) stay on one worker, so those are built once, and every other test goes to
-whichever worker is free; the tests that start Ray share one group,
-`xdist_group("ray")`, because one of them counts the machine's listening ports and Ray processes.
+whichever worker is free; the tests that start Ray share one (`tests.helpers.ON_THE_RAY_WORKER`).
 """
-
-import os
 
 import pytest
 
 import kernels
+from envs.simulators import resolve_threads
 
 kernels.init()
 
@@ -23,8 +21,7 @@ MAX_WORKERS = 8
 
 @pytest.hookimpl(optionalhook=True)  # pytest-xdist's hook; unknown where xdist is not loaded
 def pytest_xdist_auto_num_workers(config):
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return max(1, min(cores, MAX_WORKERS))
+    return resolve_threads(None, MAX_WORKERS)  # this process's CPUs, at most MAX_WORKERS
 
 
 def pytest_collection_modifyitems(items):

@@ -4,6 +4,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+#: The tests that start Ray run on one pytest-xdist worker, one after another: one of them counts
+#: the machine's listening ports and Ray processes, which another Ray beside it would add to.
+ON_THE_RAY_WORKER = pytest.mark.xdist_group("ray")
+
 #: The checkout's root (run.py lives there).
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -18,9 +18,9 @@ from engine.backends import LocalBackend, shard_ranges
 from engine.checkpoint import load_checkpoint
 from engine.evolve import comparable_log, evolve
 from engine.normalization import RunningNorm
-from tests.helpers import ROOT, run_cli
+from tests.helpers import ON_THE_RAY_WORKER, ROOT, run_cli
 
-pytestmark = pytest.mark.xdist_group("ray")  # one xdist worker runs every test that starts Ray
+pytestmark = ON_THE_RAY_WORKER
 
 # Rollouts long enough (a shard takes ~1 s here) that a generation is still running when a test
 # kills a node.

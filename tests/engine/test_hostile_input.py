@@ -21,7 +21,7 @@ from engine import config as cfg
 from engine import isolation, runs, sizing
 from engine.checkpoint import load_checkpoint
 from engine.evolve import RunFolderError, check_runnable, comparable_log, evolve
-from tests.helpers import ROOT, run_cli
+from tests.helpers import ON_THE_RAY_WORKER, ROOT, run_cli
 
 pytestmark = pytest.mark.slow  # subprocesses and end-to-end runs
 
@@ -331,7 +331,7 @@ def test_the_isolated_command_sees_only_loopback_and_keeps_its_exit_code():
 
 
 @needs_isolation
-@pytest.mark.xdist_group("ray")  # it counts listening ports and Ray processes: no other Ray test beside it
+@ON_THE_RAY_WORKER
 def test_private_ray_opens_no_port_here_and_dies_with_a_killed_driver(tmp_path):
     pytest.importorskip("ray")
     before, ray_before = _listening_ports(), set(_ray_processes())

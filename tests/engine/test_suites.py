@@ -12,7 +12,7 @@ import pytest
 from engine import runs
 from engine import suite as st
 from engine.evolve import comparable_log
-from tests.helpers import ROOT, run_cli
+from tests.helpers import ON_THE_RAY_WORKER, ROOT, run_cli
 
 SPEC = """
 name = "tiny"
@@ -123,7 +123,7 @@ def test_a_killed_suite_skips_finished_cells_and_resumes_the_unfinished_one(tmp_
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("ray")
+@ON_THE_RAY_WORKER
 def test_ray_runs_the_cells_concurrently_with_the_local_logs(tmp_path):
     pytest.importorskip("ray")
     spec = write_spec(tmp_path)
