@@ -192,11 +192,13 @@ class Pool:
             )
         bad = np.flatnonzero(~finite)
         self._flags["nonfinite_action"][sel[bad]] = True
-        self.task._get_obs(Frame(self.sims, sel[bad]), obs[bad])
-        reward[bad] = 0.0
-        terminated[bad] = True
+        bad_obs = np.empty((len(bad), self.obs_dim))  # their unchanged state's observation
+        self.task._get_obs(Frame(self.sims, sel[bad]), bad_obs)
         if len(good):
             obs[good], reward[good], terminated[good] = good_obs, good_reward, good_term
+        obs[bad] = bad_obs
+        reward[bad] = 0.0
+        terminated[bad] = True
         return obs, reward, terminated
 
     def _step(self, actions, ids, obs, reward, terminated) -> None:

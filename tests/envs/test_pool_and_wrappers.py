@@ -104,7 +104,9 @@ def test_nonfinite_action_ends_only_that_episode(task_id):
             bad = actions[k].copy()
             bad[1, 0] = np.nan
             qpos_before = pool.sims.qpos[1].copy()
+            obs_before = obs[1].copy()
             obs, reward, terminated = pool.step(bad)
+            assert np.array_equal(obs[1], obs_before)  # its own observation, of the state it keeps
             ref_obs, ref_reward, ref_terminated = ref.step(actions[k][[0, 2]], ids=[0, 2])
             assert np.array_equal(obs[[0, 2]], ref_obs) and np.array_equal(reward[[0, 2]], ref_reward)
             assert terminated.tolist() == [False, True, False] and reward[1] == 0.0
