@@ -50,25 +50,38 @@ class Go1WalkConfig:
     xml_file: str = str(GO1_XML)
 
 
+# The rotation matrix of a unit quaternion (w, x, y, z), entry by entry, is 1 - 2 (yy + zz),
+# 2 (xy - wz), 2 (xz + wy) / 2 (xy + wz), 1 - 2 (xx + zz), 2 (yz - wx) / 2 (xz - wy),
+# 2 (yz + wx), 1 - 2 (xx + yy). Written as a few calls on all entries at once: the nine products
+# (quaternion components _PRODUCT_LEFT x _PRODUCT_RIGHT: yy zz xy wz xz wy xx yz wx), each entry's
+# first product plus its sign times its second (a + (-1) b is a - b exactly), times 2, and 1 minus
+# that on the diagonal: per element the same IEEE operations as the formulas, so the same bits.
+_PRODUCT_LEFT = np.array([2, 3, 1, 0, 1, 0, 1, 2, 0])
+_PRODUCT_RIGHT = np.array([2, 3, 2, 3, 3, 2, 1, 3, 1])
+_ENTRY_FIRST = np.array([0, 2, 4, 2, 6, 7, 4, 7, 6])
+_ENTRY_SECOND = np.array([1, 3, 5, 3, 1, 8, 5, 8, 0])
+_ENTRY_SIGN = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
+_DIAGONAL = np.array([0, 4, 8])
+
+
 def _rotations(quat: np.ndarray) -> np.ndarray:
     """(n, 3, 3) rotation matrices (body to world) of (n, 4) unit quaternions (w, x, y, z)."""
-    w, x, y, z = quat.T
-    out = np.empty((quat.shape[0], 3, 3))
-    out[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    out[:, 0, 1] = 2 * (x * y - w * z)
-    out[:, 0, 2] = 2 * (x * z + w * y)
-    out[:, 1, 0] = 2 * (x * y + w * z)
-    out[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    out[:, 1, 2] = 2 * (y * z - w * x)
-    out[:, 2, 0] = 2 * (x * z - w * y)
-    out[:, 2, 1] = 2 * (y * z + w * x)
-    out[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
+    products = quat[:, _PRODUCT_LEFT] * quat[:, _PRODUCT_RIGHT]
+    rot = products[:, _ENTRY_FIRST]
+    rot += products[:, _ENTRY_SECOND] * _ENTRY_SIGN
+    rot *= 2
+    rot[:, _DIAGONAL] = 1 - rot[:, _DIAGONAL]
+    return rot.reshape(-1, 3, 3)
 
 
 def _base_velocity_and_gravity(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
     rot = _rotations(frame.qpos[:, 3:7])
-    linvel = np.einsum("nji,nj->ni", rot, frame.qvel[:, 0:3])
+    velocity = frame.qvel[:, 0:3]
+    # rot^T v as einsum("nji,nj->ni") sums it, 0 + r0 v0 + r1 v1 + r2 v2 (the 0 keeps its signed zeros)
+    linvel = rot[:, 0, :] * velocity[:, 0:1]
+    linvel += 0.0
+    linvel += rot[:, 1, :] * velocity[:, 1:2]
+    linvel += rot[:, 2, :] * velocity[:, 2:3]
     return linvel, -rot[:, 2, :]
 
 

@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 import gymnasium
+import mujoco
 import numpy as np
 import pytest
 
@@ -204,6 +205,46 @@ def test_go1_model_numbers():
         np.testing.assert_allclose(m.actuator_forcerange[:, 1], _LIMITS)
         np.testing.assert_allclose(m.jnt_range[1:4], [[-0.863, 0.863], [-0.686, 4.501], [-2.818, -0.888]])
         np.testing.assert_allclose(m.key("home").qpos[7:10], [0.0, 0.9, -1.8])
+
+
+def _formula_rotations(quat):
+    """The rotation matrices entry by entry, one expression each (the formulas `envs.go1` batches)."""
+    w, x, y, z = quat.T
+    return np.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ],
+        axis=1,
+    ).reshape(-1, 3, 3)  # fmt: skip
+
+
+def test_go1_base_frame_matches_mujoco_and_the_formulas_bit_for_bit():
+    from envs.go1 import _base_velocity_and_gravity
+
+    rng = np.random.default_rng()
+    n = 257
+    qpos, qvel = rng.normal(size=(n, 19)), rng.normal(size=(n, 18))
+    qpos[:, 3:7] /= np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True)
+    qpos[:3, 3:7] = [[1, 0, 0, 0], [0, 1, 0, 0], [-0.0, 0, 0, 1]]  # exact zeros, one negative
+    qvel[:5, 0:3] = [[0, 0, 0], [-0.0, -0.0, -0.0], [0, -0.0, 0], [1, 0, -0.0], [-0.0, 2, 0]]
+
+    class Frame:
+        pass
+
+    frame = Frame()
+    frame.qpos, frame.qvel = qpos, qvel
+    linvel, gravity = _base_velocity_and_gravity(frame)
+    rot = _formula_rotations(qpos[:, 3:7])
+    bits = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
+    assert linvel.tobytes() == bits.tobytes() and gravity.tobytes() == (-rot[:, 2, :]).tobytes()
+    for i in range(n):  # against MuJoCo: world-to-body of the base velocity, gravity (0, 0, -1)
+        mat = np.empty(9)
+        mujoco.mju_quat2Mat(mat, qpos[i, 3:7])
+        mat = mat.reshape(3, 3)
+        np.testing.assert_allclose(linvel[i], mat.T @ qvel[i, 0:3], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(gravity[i], mat.T @ [0.0, 0.0, -1.0], rtol=1e-12, atol=1e-12)
 
 
 def test_go1_stands_under_pd_with_zero_action():
