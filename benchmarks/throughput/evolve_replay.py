@@ -12,13 +12,16 @@ time is the time between the ends of consecutive generations less what was inser
 whole loop's, not only the rollouts'. Each generation and its replay are minutes apart at most, so
 the per-generation ratios cancel most of a shared machine's drift, which the ratio of two runs
 made one after the other does not. Medians over generations 2.. (the first also starts the
-evaluator and compiles the kernels).
+evaluator and compiles the kernels). Where the kernel counts it (Linux's /proc/stat), each
+generation and each replay also report the share of the vCPUs' time the host took (steal), which
+the threads' CPU times leave out and the wall-clock rates pay.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
 import statistics
 import tempfile
 import time
@@ -27,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .measure import stolen_seconds
 from .ways import Replay, engine_config, quiet_native_output, record_evaluation
 
 _NOT_MEASURES = ("generation", "env_steps")
@@ -40,7 +44,7 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
 
         def __init__(self):
             super().__init__(threads=threads, processes=1)
-            self.inserted: list[tuple[float, float]] = []  # (wall, process CPU) per generation
+            self.inserted: list[tuple[float, float, float | None]] = []  # (wall, process CPU, steal)
             self.replays: list[dict] = []
 
         def start(self, config) -> None:
@@ -49,7 +53,7 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
 
         def evaluate(self, genomes, generation, obs_norm):
             result = super().evaluate(genomes, generation, obs_norm)
-            wall_start, cpu_start = time.perf_counter(), time.process_time()
+            wall_start, cpu_start, steal_start = time.perf_counter(), time.process_time(), stolen_seconds()
             evaluator = self._evaluators[population]
             again = []
 
@@ -65,9 +69,10 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
             with quiet_native_output():
                 replay = Replay(task, population, threads, seeds, steps, kwargs)
             try:
-                replay_cpu = time.process_time()
+                replay_cpu, replay_steal = time.process_time(), stolen_seconds()
                 env_steps, seconds = replay.run()
                 replay_cpu = time.process_time() - replay_cpu
+                replay_steal = _since(replay_steal)
             finally:
                 replay.close()
             rest = split["pool_obs_reward"] + split["kernel"] + split["setup"] + split["engine_rest"]
@@ -81,12 +86,25 @@ def _paired_backend(task: str, population: int, threads: int, seed: int, kwargs:
                     # the recorded evaluation's process CPU that no lane thread spent (main thread,
                     # Taichi's and MuJoCo's threads)
                     outside_lanes_us=record_cpu_us - split["physics"] - rest,
+                    stolen=replay_steal,
                 )
             )
-            self.inserted.append((time.perf_counter() - wall_start, time.process_time() - cpu_start))
+            self.inserted.append(
+                (time.perf_counter() - wall_start, time.process_time() - cpu_start, _since(steal_start))
+            )
             return result
 
     return PairedBackend()
+
+
+def _since(stolen_before: float | None) -> float | None:
+    now = stolen_seconds()
+    return None if now is None or stolen_before is None else now - stolen_before
+
+
+def _steal_share(stolen: float | None, wall: float) -> float | None:
+    """The share of the machine's vCPU-seconds in `wall` seconds that the host took."""
+    return None if stolen is None else stolen / (max(wall, 1e-12) * (os.cpu_count() or 1))
 
 
 def measure(
@@ -112,7 +130,7 @@ def measure(
     rows: list[dict] = []
 
     def on_generation(progress_row) -> None:
-        ends.append((time.perf_counter(), time.process_time()))
+        ends.append((time.perf_counter(), time.process_time(), stolen_seconds()))
         k = len(ends) - 2  # this generation's index: ends[0] is the run's start
         wall = ends[k + 1][0] - ends[k][0] - backend.inserted[k][0]
         cpu = ends[k + 1][1] - ends[k][1] - backend.inserted[k][1]
@@ -136,6 +154,10 @@ def measure(
         row["outside_lanes_over_replay"] = replay["outside_lanes_us"] / replay_us
         row["ratio"] = row["engine"] / row["replay"]
         row["cpu_ratio"] = row["engine_cpu_us"] / row["replay_cpu_us"]
+        inserted_steal = backend.inserted[k][2]
+        if None not in (ends[k][2], ends[k + 1][2], inserted_steal, replay["stolen"]):
+            row["engine_steal"] = _steal_share(ends[k + 1][2] - ends[k][2] - inserted_steal, wall)
+            row["replay_steal"] = _steal_share(replay["stolen"], replay["seconds"])
         rows.append(row)
         if progress:
             progress(
@@ -149,7 +171,7 @@ def measure(
             folder = Path(out)
         else:
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="han-bench-evolve-"))) / "run"
-        ends.append((time.perf_counter(), time.process_time()))
+        ends.append((time.perf_counter(), time.process_time(), stolen_seconds()))
         evolve(config, folder, on_generation=on_generation, backend=backend)
     counted = rows[1:] if len(rows) > 1 else rows
     return dict(
@@ -163,8 +185,18 @@ def measure(
         rows=rows,
         medians_from_generation=counted[0]["generation"],
         # every per-generation measure but the generation's number and size
-        median={key: statistics.median(row[key] for row in counted) for key in rows[0] if key not in _NOT_MEASURES},
+        median={
+            key: statistics.median(row[key] for row in counted)
+            for key in rows[0]
+            if key not in _NOT_MEASURES and all(key in row for row in counted)
+        },
     )
+
+
+def _steal_cell(row: dict) -> str:
+    if "engine_steal" not in row:
+        return "-"
+    return f"{100 * row['engine_steal']:.1f} / {100 * row['replay_steal']:.1f} %"
 
 
 def format_report(report: dict) -> str:
@@ -174,26 +206,28 @@ def format_report(report: dict) -> str:
         f"{report['generations']} generations (seed {report['seed']})",
         "",
         "| generation | evolve env-steps/s | its replay (a*) | ratio | CPU us/env-step: evolve | replay | CPU ratio "
-        "| lanes: all but physics |",
-        "|--:|--:|--:|--:|--:|--:|--:|--:|",
+        "| lanes: all but physics | host steal: evolve / replay |",
+        "|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for row in report["rows"]:
         lines.append(
             f"| {row['generation']} | {row['engine']:,.0f} | {row['replay']:,.0f} | {row['ratio']:.3f} | "
             f"{row['engine_cpu_us']:.1f} | {row['replay_cpu_us']:.1f} | {row['cpu_ratio']:.3f} | "
-            f"{100 * row['lanes_rest_share']:.1f} % |"
+            f"{100 * row['lanes_rest_share']:.1f} % | {_steal_cell(row)} |"
         )
     median, first = report["median"], report["medians_from_generation"]
     lines += [
         f"| median ({first}-{report['generations']}) | {median['engine']:,.0f} | {median['replay']:,.0f} | "
         f"{median['ratio']:.3f} | {median['engine_cpu_us']:.1f} | {median['replay_cpu_us']:.1f} | "
-        f"{median['cpu_ratio']:.3f} | {100 * median['lanes_rest_share']:.1f} % |",
+        f"{median['cpu_ratio']:.3f} | {100 * median['lanes_rest_share']:.1f} % | {_steal_cell(median)} |",
         "",
         "evolve: the whole loop per generation (ask, evaluation, tell, statistics, checkpoints, log), "
         "less the inserted recording and replay; replay: the same generation's trajectories, physics "
         "alone, right after it. Ratios are medians of the per-generation ratios. Lanes, all but physics: "
         "the lanes' CPU outside MuJoCo's step as a share of the CPU in it, from the recorded evaluation "
-        "(one run, so no drift between two runs in it).",
+        "(one run, so no drift between two runs in it). Host steal: the share of the vCPUs' time the "
+        "hypervisor took during the generation and during its replay (/proc/stat; the CPU times leave it "
+        "out, the rates pay it).",
         "",
         "Where the evolve's CPU over its replay's goes (medians, % of the replay's CPU; the first three from "
         "the recorded evaluation, which ran right before the replay): the same physics stepped in the lanes "

@@ -47,6 +47,23 @@ def _cpu_seconds() -> float:
     return time.process_time()  # user + system time of the process, all its threads
 
 
+def stolen_seconds() -> float | None:
+    """CPU-seconds the hypervisor has taken from this machine's vCPUs since boot, all vCPUs summed
+    (the steal column of /proc/stat's first line); None where there is no such count.
+
+    A guest kernel with paravirtual time accounting leaves stolen time out of its threads' CPU
+    times, so it shows up in wall-clock rates only: the difference of two readings tells how much
+    of an interval's wall the host's other work took."""
+    try:
+        with open("/proc/stat") as stat:
+            fields = stat.readline().split()
+    except OSError:
+        return None
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+
+
 def interleaved(
     candidates: dict[str, object], repeats: int, progress: Callable[[str], None] | None = None
 ) -> tuple[dict[str, list[float]], dict[str, list[float]], dict[str, list[dict]]]:

@@ -14,6 +14,7 @@ def test_the_paired_run_is_the_real_run(tmp_path):
     """Recording and replaying each generation in between must leave the run itself untouched: its
     log is the plain evolve's, and every generation has its replay of as many env-steps."""
     from benchmarks.throughput import evolve_replay
+    from benchmarks.throughput.measure import stolen_seconds
     from benchmarks.throughput.ways import engine_config
     from engine import config as cfg
     from engine import runs
@@ -34,6 +35,8 @@ def test_the_paired_run_is_the_real_run(tmp_path):
         # the attribution's parts: the in-lane physics is a real CPU time, the lanes' other work too
         assert row["physics_in_lanes_over_replay"] > -1.0 and row["lanes_rest_over_replay"] > 0
         assert abs(row["outside_lanes_over_replay"]) < 10
+        if stolen_seconds() is not None:  # Linux: the host's steal, from /proc/stat
+            assert 0 <= row["engine_steal"] < 1 and 0 <= row["replay_steal"] < 1
     assert report["medians_from_generation"] == 2
 
 
@@ -44,7 +47,7 @@ def test_bench_evolve_command_and_bad_task(tmp_path):
         "--json", str(path),
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
-    assert "median (2-2)" in out.stdout
+    assert "median (2-2)" in out.stdout and "host steal: evolve / replay" in out.stdout
     report = json.loads(path.read_text())
     assert report["task"] == "HalfCheetah-v5" and len(report["rows"]) == 2
     bad = run_cli("bench", "evolve", "--task", "Nope-v0")
