@@ -52,7 +52,8 @@ class Go1WalkConfig:
 
 # The rotation matrix of a unit quaternion (w, x, y, z), entry by entry, is 1 - 2 (yy + zz),
 # 2 (xy - wz), 2 (xz + wy) / 2 (xy + wz), 1 - 2 (xx + zz), 2 (yz - wx) / 2 (xz - wy),
-# 2 (yz + wx), 1 - 2 (xx + yy). Written as a few calls on all entries at once: the nine products
+# 2 (yz + wx), 1 - 2 (xx + yy). Computed in a few numpy calls on all entries at once (each call
+# costs a lane several microseconds of cold caches, whatever its size): the nine products
 # (quaternion components _PRODUCT_LEFT x _PRODUCT_RIGHT: yy zz xy wz xz wy xx yz wx), each entry's
 # first product plus its sign times its second (a + (-1) b is a - b exactly), times 2, and 1 minus
 # that on the diagonal: per element the same IEEE operations as the formulas, so the same bits.
@@ -77,7 +78,8 @@ def _rotations(quat: np.ndarray) -> np.ndarray:
 def _base_velocity_and_gravity(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
     rot = _rotations(frame.qpos[:, 3:7])
     velocity = frame.qvel[:, 0:3]
-    # rot^T v as einsum("nji,nj->ni") sums it, 0 + r0 v0 + r1 v1 + r2 v2 (the 0 keeps its signed zeros)
+    # rot^T v summed as einsum("nji,nj->ni") sums it, from +0: 0 + r0 v0 + r1 v1 + r2 v2 (an all-zero
+    # sum is +0 then, not -0)
     linvel = rot[:, 0, :] * velocity[:, 0:1]
     linvel += 0.0
     linvel += rot[:, 1, :] * velocity[:, 1:2]
