@@ -17,10 +17,10 @@ Pool API (`envs.make_pool(task_id, num_envs, threads=None, **task_kwargs)`)::
     pool.close()
 
 Flags in `info`: `nonfinite_action` (the last action had a NaN/inf: that simulation was not stepped,
-its episode ended with terminated=True and reward 0), `physics_warning` (MuJoCo reset the simulation
-during the last step because it diverged, as Gymnasium's env would too), `physics_error` (MuJoCo
-raised an error in that simulation: it kept its state and its episode ended). None of these touch the
-other simulations.
+its episode ended with terminated=True and reward 0, and its observation is that of its unchanged
+state), `physics_warning` (MuJoCo reset the simulation during the last step because it diverged, as
+Gymnasium's env would too), `physics_error` (MuJoCo raised an error in that simulation: it kept its
+state and its episode ended). None of these touch the other simulations.
 """
 
 from __future__ import annotations
