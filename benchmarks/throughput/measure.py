@@ -340,6 +340,7 @@ def run(settings: Settings, progress: Callable[[str], None] | None = None) -> di
 
     started = time.perf_counter()
     load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    stolen_start = stolen_seconds()
     if not kernels.is_initialized():
         kernels.init(threads=max(settings.threads))
     obs_norm, dt = priming_norm(settings.task, settings.steps, settings.seed)
@@ -364,6 +365,8 @@ def run(settings: Settings, progress: Callable[[str], None] | None = None) -> di
                 }
             )
     startup = startup_seconds(settings.task) if settings.startup else None
+    wall = time.perf_counter() - started
+    stolen_end = stolen_seconds()
     return {
         "settings": asdict(settings),
         "command": command_line(settings),
@@ -375,5 +378,9 @@ def run(settings: Settings, progress: Callable[[str], None] | None = None) -> di
         "startup": startup,
         "cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
         "load_average": None if load_start is None else {"start": load_start, "end": os.getloadavg()[0]},
-        "wall_s": time.perf_counter() - started,
+        # the share of the machine's vCPU-seconds the host took over the whole benchmark
+        "host_steal": None
+        if stolen_start is None or stolen_end is None
+        else (stolen_end - stolen_start) / (max(wall, 1e-12) * (os.cpu_count() or 1)),
+        "wall_s": wall,
     }

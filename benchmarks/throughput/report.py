@@ -161,6 +161,11 @@ def format_report(report: dict) -> str:
     load = report.get("load_average")
     if load:
         lines.append(f"load average (1 min) at start {load['start']:.2f}, at end {load['end']:.2f}")
+    if report.get("host_steal") is not None:
+        lines.append(
+            f"host steal: the hypervisor took {100 * report['host_steal']:.1f} % of the vCPUs' time during the "
+            "benchmark (/proc/stat; the CPU times leave it out, the rates pay it)"
+        )
     if report["memory"]:
         lines.append(
             "peak memory of the engine, P simulations with their networks, a fresh process each "

@@ -78,6 +78,8 @@ def test_bench_command_writes_the_report_as_json(tmp_path):
     assert [m["P"] for m in report["memory"]] == [4, 6] and all(m["peak_rss_mib"] > 0 for m in report["memory"])
     assert report["process_peak_rss_mib"] > 0 and "VmHWM" in report["memory_method"]
     assert report["startup"] is None
+    if sys.platform == "linux":  # the host's steal over the run, from /proc/stat
+        assert 0 <= report["host_steal"] < 1 and "host steal: the hypervisor took" in out.stdout
     assert not [p for p in tmp_path.iterdir() if p.name != "report.json"]
 
 
