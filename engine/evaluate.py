@@ -171,9 +171,12 @@ class _Lane:
     def __init__(self, config: cfg.EvolveConfig, start: int, stop: int, update_every: int | None = None):
         self.start, self.stop = start, stop
         n = self.n = stop - start
-        # a simulation's variant (AntMutilated's leg) is its repeat: the same whatever the lane or shard
+        # a simulation's variant (AntMutilated's leg) is its repeat: the same whatever the lane or shard;
+        # no info: returns and observations are all an evaluation reads
         repeat_of_sim = np.arange(start, stop) % config.repeats
-        self.pool = envs.make_pool(config.task.id, n, threads=1, variants=repeat_of_sim, **config.task.kwargs)
+        self.pool = envs.make_pool(
+            config.task.id, n, threads=1, variants=repeat_of_sim, info=False, **config.task.kwargs
+        )
         self.obs_dim, self.act_dim = self.pool.obs_dim, self.pool.act_dim
         self.update_every = cfg.update_every(config.policy, self.pool.dt) if update_every is None else update_every
         self.policy = build_policy(

@@ -243,6 +243,8 @@ class Go1Walk(Task):
         reward = dt * (reward_velocity + reward_yaw)
         fallen = gravity[:, 2] > 0
         terminated = fallen.copy() if c.terminate_on_fall else np.zeros(frame.n, bool)
+        if not self.keep_info:  # the episode statistics and extras are info's alone
+            return reward, terminated, {}
 
         sel = slice(None) if frame.ids is None else frame.ids
         self._steps[sel] += 1

@@ -13,7 +13,8 @@ Pool API (`envs.make_pool(task_id, num_envs, threads=None, **task_kwargs)`)::
                                          # that the next call overwrites
     pool.info(ids=None)                  # dict of (n,) arrays: the task's extras (x_position,
                                          # x_velocity, reward terms, ...) and the flags below,
-                                         # computed on demand only
+                                         # computed on demand only; a pool made with info=False
+                                         # (the evaluator's) keeps none of it and refuses the call
     pool.close()
 
 Flags in `info`: `nonfinite_action` (the last action had a NaN/inf: that simulation was not stepped,
@@ -62,7 +63,7 @@ class Pool:
     and actions, bit for bit.
     """
 
-    def __init__(self, task: Task, num_envs: int, threads: int | None = None, variants=None):
+    def __init__(self, task: Task, num_envs: int, threads: int | None = None, variants=None, info: bool = True):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         self.task = task
@@ -104,6 +105,9 @@ class Pool:
         }
         self._extras: dict[str, np.ndarray] = {}
         self._all = np.arange(n)
+        # without info the per-step extras are not kept, nor the task's own statistics (a lane's
+        # step is a fixed count of numpy calls, each paying for cold caches: fewer is faster)
+        self.keeps_info = task.keep_info = bool(info)
         task.setup(self.sims)
         self._closed = False
 
@@ -226,7 +230,7 @@ class Pool:
         if len(failed):
             self._flags["physics_error"][failed] = True
             terminated[np.searchsorted(sel, failed)] = True
-        for key, value in extras.items():
+        for key, value in extras.items() if self.keeps_info else ():
             buf = self._extras.get(key)
             if buf is None:
                 buf = self._extras[key] = np.zeros(self.num_envs, np.asarray(value).dtype)
@@ -244,6 +248,8 @@ class Pool:
 
     def info(self, ids: Any = None) -> dict[str, np.ndarray]:
         """Per-env extras: the task's (x_position, x_velocity, reward terms, ...) and the flags."""
+        if not self.keeps_info:
+            raise ValueError("this pool keeps no info: make it with info=True to read info()")
         ids = _as_ids(ids, self.num_envs)
         out = dict(self.task.info(Frame(self.sims, ids)))
         for key, buf in self._extras.items():
@@ -267,7 +273,10 @@ class Pool:
         return f"Pool({self.task_id!r}, num_envs={self.num_envs}, threads={self.threads})"
 
 
-def make_pool(task_id: str, num_envs: int, threads: int | None = None, variants=None, **task_kwargs: Any) -> Pool:
+def make_pool(
+    task_id: str, num_envs: int, threads: int | None = None, variants=None, info: bool = True, **task_kwargs: Any
+) -> Pool:
     """A `Pool` of num_envs simulations of the registered task task_id (see the module docstring);
-    variants: each simulation's variant index (`Task.build_models`), default 0..num_envs-1."""
-    return Pool(task_class(task_id)(**task_kwargs), num_envs, threads, variants)
+    variants: each simulation's variant index (`Task.build_models`), default 0..num_envs-1; info:
+    False when `info()` will never be called (the task may skip what only it reads)."""
+    return Pool(task_class(task_id)(**task_kwargs), num_envs, threads, variants, info)

@@ -35,6 +35,10 @@ all simulations take part, so copy what must outlive the call). `sims` is the si
 (`envs.simulators.Simulations`): `sims.qpos`/`qvel`/`ctrl`/`time` writable (N, ...) state arrays,
 `sims.array(name)` for the derived fields, `sims.step(ids, nstep)`, `sims.forward(ids)`,
 `sims.models`, `sims.timestep`. Gymnasium's locomotion formulas are in `envs.gymnasium_terms`.
+
+`self.keep_info` is False in a pool made with info=False (the evaluator's, which never asks for
+`info`): the task may then skip what only `info` reads (episode statistics, extras) but must give
+the same observations, rewards and terminations.
 """
 
 from __future__ import annotations
@@ -178,6 +182,10 @@ class Task:
     feet: ClassVar[tuple[str, ...]] = ()
     #: the paper's threshold factor rho of the fixed-point criterion for this task.
     convergence_rho: ClassVar[float] = 0.9
+
+    #: False when the pool's caller never asks for `info` (set by the pool before `setup`): the
+    #: task may skip the bookkeeping only `info` reads; observations and rewards stay the same.
+    keep_info: bool = True
 
     def __init__(self, config: Any = None, **kwargs: Any):
         if config is None:

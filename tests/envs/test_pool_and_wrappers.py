@@ -92,11 +92,33 @@ def test_subset_steps_equal_full_steps(task_id):
         assert np.array_equal(terminated[[0, 3]], t1) and np.array_equal(terminated[1:3], t2)
 
 
+@pytest.mark.parametrize("task_id", sorted(envs.TASKS))
+def test_a_pool_without_info_steps_the_same_bits(task_id):
+    """info=False (the evaluator's pools) may skip what only info() reads, nothing else."""
+    n, steps = 3, 25
+    with envs.make_pool(task_id, n, threads=1) as full, envs.make_pool(task_id, n, threads=1, info=False) as lean:
+        assert full.keeps_info and not lean.keeps_info
+        assert np.array_equal(full.reset([0, 1, 2]), lean.reset([0, 1, 2]))
+        for k, actions in enumerate(_actions(5, n, full.act_dim, steps)):
+            if k == 12:
+                actions[2, 0] = np.nan  # the non-finite path too
+            ids = None if k % 3 else [0, 2]
+            if ids is not None:
+                actions = actions[ids]
+            for a, b in zip(full.step(actions, ids), lean.step(actions, ids)):
+                assert a.tobytes() == b.tobytes(), (task_id, k)
+            if k == 15:
+                assert np.array_equal(full.reset(None, ids=[1]), lean.reset(None, ids=[1]))
+        full.info()
+        with pytest.raises(ValueError, match="keeps no info: make it with info=True"):
+            lean.info()
+
+
 @pytest.mark.parametrize("task_id", BACKENDS)
 def test_nonfinite_action_ends_only_that_episode(task_id):
     pool = envs.make_pool(task_id, 3, threads=2)
     ref = envs.make_pool(task_id, 3, threads=2)
-    pool.reset([0, 1, 2])
+    obs = pool.reset([0, 1, 2])
     ref.reset([0, 1, 2])
     actions = _actions(1, 3, pool.act_dim, 6)
     for k in range(6):
