@@ -207,3 +207,20 @@ def test_lane_profile_sections_add_up_to_the_lane(capsys):
     out = capsys.readouterr().out
     assert all(label in out for _, label in lane_profile.SECTIONS) and "warm caches" in out and "idle gaps" in out
     assert "repeated at once" in out
+
+
+def test_lane_interference_measures_every_variant(capsys):
+    """benchmarks.lane_interference: a positive physics CPU per env-step for the one-batch way, both
+    model layouts and each kind of lane-B work, with their ranges; main prints them all."""
+    from benchmarks import lane_interference
+
+    result = lane_interference.measure("Hopper-v5", sims=4, steps=6, rounds=2, work_us=50)
+    names = ["one batch, 2 threads (process CPU)", "two lanes, own models", "two lanes, one model"]
+    names += [f"lane B: {kind}" for kind in lane_interference.WORK_KINDS]
+    assert set(result) == set(names) | {"ranges"} and set(result["ranges"]) == set(names)
+    for name in names:
+        low, high = result["ranges"][name]
+        assert 0 < low <= result[name] <= high, name
+    lane_interference.main(["--task", "Swimmer-v5", "--sims", "2", "--steps", "3", "--rounds", "1", "--work-us", "10"])
+    out = capsys.readouterr().out
+    assert all(name in out for name in names)
