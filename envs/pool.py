@@ -1,6 +1,6 @@
 """The pool: N simulations of one task, stepped in native threads, the engine's fast path.
 
-Pool API (`envs.make_pool(task_id, num_envs, threads=None, **task_kwargs)`)::
+Pool API (`envs.make_pool(task_id, num_envs, threads=None, variants=None, info=True, **task_kwargs)`)::
 
     pool.obs_dim, pool.act_dim, pool.num_envs, pool.dt, pool.task_id
     obs = pool.reset(seeds, ids=None)    # (n, obs_dim) float64; seeds (n,) ints, or None entries /
