@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import os
 import statistics
 import tempfile
 import time
@@ -30,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .measure import stolen_seconds
+from .measure import steal_share, stolen_seconds
 from .ways import Replay, engine_config, quiet_native_output, record_evaluation
 
 _NOT_MEASURES = ("generation", "env_steps")
@@ -102,11 +101,6 @@ def _since(stolen_before: float | None) -> float | None:
     return None if now is None or stolen_before is None else now - stolen_before
 
 
-def _steal_share(stolen: float | None, wall: float) -> float | None:
-    """The share of the machine's vCPU-seconds in `wall` seconds that the host took."""
-    return None if stolen is None else stolen / (max(wall, 1e-12) * (os.cpu_count() or 1))
-
-
 def measure(
     task: str,
     population: int,
@@ -156,8 +150,8 @@ def measure(
         row["cpu_ratio"] = row["engine_cpu_us"] / row["replay_cpu_us"]
         inserted_steal = backend.inserted[k][2]
         if None not in (ends[k][2], ends[k + 1][2], inserted_steal, replay["stolen"]):
-            row["engine_steal"] = _steal_share(ends[k + 1][2] - ends[k][2] - inserted_steal, wall)
-            row["replay_steal"] = _steal_share(replay["stolen"], replay["seconds"])
+            row["engine_steal"] = steal_share(ends[k + 1][2] - ends[k][2] - inserted_steal, wall)
+            row["replay_steal"] = steal_share(replay["stolen"], replay["seconds"])
         rows.append(row)
         if progress:
             progress(

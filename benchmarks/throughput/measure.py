@@ -64,6 +64,12 @@ def stolen_seconds() -> float | None:
     return int(fields[8]) / os.sysconf("SC_CLK_TCK")
 
 
+def steal_share(stolen: float | None, wall: float) -> float | None:
+    """The share of the machine's vCPU-seconds in `wall` seconds that the host took (`stolen`
+    CPU-seconds, the difference of two `stolen_seconds` readings)."""
+    return None if stolen is None else stolen / (max(wall, 1e-12) * (os.cpu_count() or 1))
+
+
 def interleaved(
     candidates: dict[str, object], repeats: int, progress: Callable[[str], None] | None = None
 ) -> tuple[dict[str, list[float]], dict[str, list[float]], dict[str, list[dict]]]:
@@ -379,8 +385,6 @@ def run(settings: Settings, progress: Callable[[str], None] | None = None) -> di
         "cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
         "load_average": None if load_start is None else {"start": load_start, "end": os.getloadavg()[0]},
         # the share of the machine's vCPU-seconds the host took over the whole benchmark
-        "host_steal": None
-        if stolen_start is None or stolen_end is None
-        else (stolen_end - stolen_start) / (max(wall, 1e-12) * (os.cpu_count() or 1)),
+        "host_steal": None if None in (stolen_start, stolen_end) else steal_share(stolen_end - stolen_start, wall),
         "wall_s": wall,
     }
