@@ -107,7 +107,7 @@ class Pool:
         self._all = np.arange(n)
         # without info the per-step extras are not kept, nor the task's own statistics (a lane's
         # step is a fixed count of numpy calls, each paying for cold caches: fewer is faster)
-        self.keeps_info = task.keep_info = bool(info)
+        task.keep_info = bool(info)
         task.setup(self.sims)
         self._closed = False
 
@@ -230,7 +230,9 @@ class Pool:
         if len(failed):
             self._flags["physics_error"][failed] = True
             terminated[np.searchsorted(sel, failed)] = True
-        for key, value in extras.items() if self.keeps_info else ():
+        if not self.keeps_info:
+            return
+        for key, value in extras.items():
             buf = self._extras.get(key)
             if buf is None:
                 buf = self._extras[key] = np.zeros(self.num_envs, np.asarray(value).dtype)
@@ -238,6 +240,11 @@ class Pool:
                 buf[...] = value
             else:
                 buf[ids] = value
+
+    @property
+    def keeps_info(self) -> bool:
+        """Whether the pool keeps what `info` reports (make_pool's info; the task holds it)."""
+        return self.task.keep_info
 
     @property
     def step_info_keys(self) -> tuple[str, ...]:
