@@ -253,8 +253,15 @@ class HebbianMLP(TaichiPolicy):
                     dw = eta[i] * (a[i] * post[i] * pre + b[i] * pre + c[i] * post[i] + d[i])
                     if ti.static(normalization == "clip"):
                         w[i] += ti.math.clamp(dw, -constants[0], constants[0])
-                    elif ti.static(normalization == "oja"):
+                    elif ti.static(normalization == "oja" and has_eta):
                         w[i] += dw - eta[i] * post[i] * post[i] * w[i]
+                    elif ti.static(normalization == "oja"):
+                        # eta factored out by hand: with one eta for every weight, fast-math
+                        # factored it out in one build of the kernel and not in the other, so
+                        # the serial and the parallel loop rounded differently
+                        w[i] += eta[i] * (
+                            a[i] * post[i] * pre + b[i] * pre + c[i] * post[i] + d[i] - post[i] * post[i] * w[i]
+                        )
                     else:
                         w[i] += dw
                 for i in ti.static(range(n_out)):

@@ -24,6 +24,13 @@ POLICIES = {
         for norm in ("max", "none", "clip", "oja")
         for dtype in ("float32", "float64")
     },
+    # one eta for every weight: the serial and parallel builds of Oja's decay once rounded differently
+    **{
+        f"hebbian-oja-abcd-{dtype}": lambda cls, P, threads, dtype=dtype: cls(
+            (27, 8, 5, 8), P, normalization="oja", rule="abcd", dtype=dtype, threads=threads
+        )
+        for dtype in ("float32", "float64")
+    },
     "static": lambda cls, P, threads: cls((5, 7, 3), P, bias=True, threads=threads),
     "gru": lambda cls, P, threads: cls(5, 4, 3, P, threads=threads),
 }
@@ -47,7 +54,7 @@ def test_serial_parallel_and_adaptive_builds_agree_bit_for_bit(name):
         net.set_genomes(genomes)
         net.reset(seed=np.arange(P)) if isinstance(net, kernels.HebbianMLP) else net.reset()
     for t in range(80):
-        obs = rng.normal(0, 1.5, (P, 5))
+        obs = rng.normal(0, 1.5, (P, nets[0].sizes[0]))
         actions = [net.step(obs).copy() for net in nets]
         for other in actions[1:]:
             np.testing.assert_array_equal(actions[0], other, err_msg=f"step {t}")
