@@ -263,7 +263,12 @@ class TaichiPolicy:
     `AdaptiveLaunch`). An int fixes the number of threads (capped at Taichi's).
 
     Fields live in a private SNode tree that `close()` (or garbage collection) frees, so that many
-    policies can be built and dropped in one process.
+    policies can be built and dropped in one process. The price: a step kernel closes over its
+    policy's fields, so every policy transforms and compiles its own (about 0.8 s, plus about 3 s
+    of LLVM where the offline cache has no entry for its tree and shapes). Passing the state as
+    ndarray arguments would let every policy of one shape share one kernel, but Taichi 1.7 then
+    reloads each array's data pointer after every store, which keeps LLVM from vectorizing a row's
+    loads and stores: the Hebbian step ran several times slower when tried (2026-12-22).
     """
 
     # Below this many individuals a parallel loop costs more in thread wake-ups (~10 us a launch

@@ -11,9 +11,19 @@ def _small_adaptive(cls):
     return type(f"Adaptive{cls.__name__}", (cls,), {"PARALLEL_MIN_POPULATION": 8})
 
 
-def _hebbian(norm, dtype):
+def _hebbian(norm, dtype, rule="eta_abcd"):
     def build(cls, P, threads):
-        return cls((5, 4, 3), P, window=3, update_every=2, normalization=norm, clip=0.05, dtype=dtype, threads=threads)
+        return cls(
+            (5, 4, 3),
+            P,
+            window=3,
+            update_every=2,
+            normalization=norm,
+            clip=0.05,
+            rule=rule,
+            dtype=dtype,
+            threads=threads,
+        )
 
     return build
 
@@ -25,12 +35,7 @@ POLICIES = {
         for dtype in ("float32", "float64")
     },
     # one eta for every weight: the serial and parallel builds of Oja's decay once rounded differently
-    **{
-        f"hebbian-oja-abcd-{dtype}": lambda cls, P, threads, dtype=dtype: cls(
-            (27, 8, 5, 8), P, normalization="oja", rule="abcd", dtype=dtype, threads=threads
-        )
-        for dtype in ("float32", "float64")
-    },
+    **{f"hebbian-oja-abcd-{dtype}": _hebbian("oja", dtype, rule="abcd") for dtype in ("float32", "float64")},
     "static": lambda cls, P, threads: cls((5, 7, 3), P, bias=True, threads=threads),
     "gru": lambda cls, P, threads: cls(5, 4, 3, P, threads=threads),
 }
@@ -54,7 +59,7 @@ def test_serial_parallel_and_adaptive_builds_agree_bit_for_bit(name):
         net.set_genomes(genomes)
         net.reset(seed=np.arange(P)) if isinstance(net, kernels.HebbianMLP) else net.reset()
     for t in range(80):
-        obs = rng.normal(0, 1.5, (P, nets[0].sizes[0]))
+        obs = rng.normal(0, 1.5, (P, 5))
         actions = [net.step(obs).copy() for net in nets]
         for other in actions[1:]:
             np.testing.assert_array_equal(actions[0], other, err_msg=f"step {t}")
