@@ -166,9 +166,10 @@ def lane_bounds(num_sims: int, threads: int) -> list[tuple[int, int]]:
 
 
 class _Lane:
-    """Simulations [start, stop): an env pool with one physics thread and a policy of their own."""
+    """Simulations [start, stop): an env pool with one physics thread, and the evaluator's policy's
+    rows of them (`attach`)."""
 
-    def __init__(self, config: cfg.EvolveConfig, start: int, stop: int, update_every: int | None = None):
+    def __init__(self, config: cfg.EvolveConfig, start: int, stop: int):
         self.start, self.stop = start, stop
         n = self.n = stop - start
         # a simulation's variant (AntMutilated's leg) is its repeat: the same whatever the lane or shard;
@@ -178,14 +179,15 @@ class _Lane:
             config.task.id, n, threads=1, variants=repeat_of_sim, info=False, **config.task.kwargs
         )
         self.obs_dim, self.act_dim = self.pool.obs_dim, self.pool.act_dim
-        self.update_every = cfg.update_every(config.policy, self.pool.dt) if update_every is None else update_every
-        self.policy = build_policy(
-            config.policy, self.obs_dim, self.act_dim, n, threads=1, update_every=self.update_every
-        )
-        self.rollout = Rollout(self.pool, self.policy)
+        self.policy = None
         self.returns = np.zeros(n)
         self.seen = _ObsAccumulator(n, self.obs_dim)
         self.env_steps = 0
+
+    def attach(self, policy) -> None:
+        """Drive the lane's simulations with `policy` (population n: the lane's rows of the evaluator's)."""
+        self.policy = policy
+        self.rollout = Rollout(self.pool, policy)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -203,7 +205,8 @@ class _Lane:
 
     def close(self) -> None:
         self.pool.close()
-        self.policy.close()
+        if self.policy is not None:
+            self.policy.close()
 
     def run(
         self, genomes: np.ndarray, env_seeds: np.ndarray, weight_seeds: np.ndarray, settings: StepSettings, steps: int
@@ -232,10 +235,12 @@ class _Lane:
 
 
 class Evaluator:
-    """Holds env pools and policies for `num_individuals` x repeats simulations across generations.
+    """Holds env pools and one policy for `num_individuals` x repeats simulations across generations.
 
     threads: lanes (one Python thread each, the caller's included) over which the simulations are
-    split, at most one per two simulations; None: config.threads (0: all cores).
+    split, at most one per two simulations; None: config.threads (0: all cores). Each lane has a
+    pool of its own and steps its rows of the policy (`policy.rows`): one step kernel to compile
+    whatever the number of lanes.
     """
 
     def __init__(self, config: cfg.EvolveConfig, num_individuals: int, threads: int | None = None):
@@ -249,16 +254,24 @@ class Evaluator:
         bounds = lane_bounds(self.num_sims, threads)
         self.threads = len(bounds)
         self.lanes: list[_Lane] = []
+        self.policy = None
         try:
             for start, stop in bounds:
-                self.lanes.append(_Lane(config, start, stop, self.lanes[0].update_every if self.lanes else None))
+                self.lanes.append(_Lane(config, start, stop))
+            first = self.lanes[0]
+            self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
+            self.update_every = cfg.update_every(config.policy, first.pool.dt)
+            # one policy for every simulation, each lane stepping its rows: one step kernel to
+            # compile, where a policy per lane would compile one per lane
+            self.policy = build_policy(
+                config.policy, self.obs_dim, self.act_dim, self.num_sims, threads=1, update_every=self.update_every
+            )
+            for lane in self.lanes:
+                lane.attach(self.policy if len(self.lanes) == 1 else self.policy.rows(lane.start, lane.stop))
         except BaseException:
             self.close()
             raise
-        first = self.lanes[0]
-        self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
-        self.update_every = first.update_every
-        self.genome_size = first.policy.genome_size
+        self.genome_size = self.policy.genome_size
         self._weight_seeds: tuple = (None, None)  # (generation and individuals, their W0 seeds)
         self._executor = (
             ThreadPoolExecutor(len(self.lanes) - 1, thread_name_prefix="han-lane") if len(self.lanes) > 1 else None
@@ -272,6 +285,9 @@ class Evaluator:
         for lane in self.lanes:
             lane.close()
         self.lanes = []
+        if getattr(self, "policy", None) is not None:
+            self.policy.close()
+            self.policy = None
 
     def evaluate(
         self, genomes: np.ndarray, generation: int, obs_norm: RunningNorm, individuals: np.ndarray | None = None

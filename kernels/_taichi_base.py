@@ -1,9 +1,11 @@
 """What every Taichi policy shares: field ownership, dtype plumbing, the population loop split and
 the launch path of the step kernels."""
 
+import copy
 import math
 import operator
 import time
+import weakref
 
 import numpy as np
 import taichi as ti
@@ -37,15 +39,16 @@ def individual(p, limit: ti.template()):
 
 
 @ti.func
-def load_observation(p, obs: ti.types.ndarray(ndim=2), act: ti.template(), n_obs: ti.template()):
-    """The input layer's activity of individual p: its observation row."""
+def load_observation(p, row, obs: ti.types.ndarray(ndim=2), act: ti.template(), n_obs: ti.template()):
+    """The input layer's activity of individual p: its observation, obs[row]."""
     for j in range(n_obs):
-        act[p, j] = obs[p, j]
+        act[p, j] = obs[row, j]
 
 
 @ti.func
 def emit_actions(
     p,
+    row,
     act: ti.template(),
     first: ti.template(),
     count: ti.template(),
@@ -53,14 +56,32 @@ def emit_actions(
     nonfinite: ti.template(),
     is_double: ti.template(),
 ):
-    """Copy individual p's output units act[p, first:first + count] to out[p]; returns its non-finite
-    flag, the stored one or'ed with the actions' own."""
+    """Copy individual p's output units act[p, first:first + count] to out[row]; returns its
+    non-finite flag, the stored one or'ed with the actions' own."""
     bad = nonfinite[p]
     for i in range(count):
         a = act[p, first + i]
-        out[p, i] = a
+        out[row, i] = a
         bad |= ti.cast(is_nonfinite(a, is_double), ti.i32)
     return bad
+
+
+@ti.kernel
+def _rows_in(field: ti.template(), src: ti.types.ndarray(), start: ti.i32):
+    """field[start + i, ...] = src[i, ...]: a block of individuals' rows from numpy."""
+    for index in ti.grouped(src):
+        row = index  # a copy: Taichi's locals are values
+        row[0] += start
+        field[row] = src[index]
+
+
+@ti.kernel
+def _rows_out(field: ti.template(), dst: ti.types.ndarray(), start: ti.i32):
+    """dst[i, ...] = field[start + i, ...]."""
+    for index in ti.grouped(dst):
+        row = index
+        row[0] += start
+        dst[index] = field[row]
 
 
 @ti.func
@@ -135,6 +156,7 @@ class FastLaunch:
 
     def __init__(self, kernel, example_args, kinds):
         self._kernel = kernel
+        self._example = tuple(example_args)
         self._kinds = tuple(kinds)
         self._arrays = tuple(i for i, kind in enumerate(self._kinds) if kind == "array")
         # (Taichi's argument key, the position) of each int argument
@@ -265,10 +287,12 @@ class TaichiPolicy:
     Fields live in a private SNode tree that `close()` (or garbage collection) frees, so that many
     policies can be built and dropped in one process. The price: a step kernel closes over its
     policy's fields, so every policy transforms and compiles its own (about 0.8 s, plus about 3 s
-    of LLVM where the offline cache has no entry for its tree and shapes). Passing the state as
-    ndarray arguments would let every policy of one shape share one kernel, but Taichi 1.7 then
-    reloads each array's data pointer after every store, which keeps LLVM from vectorizing a row's
-    loads and stores: the Hebbian step ran several times slower when tried (2026-12-22).
+    of LLVM where the offline cache has no entry for its tree and shapes). Blocks of individuals
+    that need policies of their own (the evaluator's lanes) take `rows` views of one policy
+    instead, which share its kernel. Passing the state as ndarray arguments would let every policy
+    of one shape share one kernel, but Taichi 1.7 then reloads each array's data pointer after
+    every store, which keeps LLVM from vectorizing a row's loads and stores: the Hebbian step ran
+    several times slower when tried (2026-12-22).
     """
 
     # Below this many individuals a parallel loop costs more in thread wake-ups (~10 us a launch
@@ -287,6 +311,9 @@ class TaichiPolicy:
         self.threads, self.adaptive_threads = self._resolve_threads(threads)
         self._builder = None
         self._tree = None
+        self._start = 0  # the first of the fields' rows this policy steps (see `rows`)
+        self._owner = None  # the policy whose fields a `rows` view shares
+        self._views: list = []  # weak references to this policy's views
 
     def _begin_fields(self):
         """Start the field tree; call only once every argument is validated, because an unfinished
@@ -394,9 +421,73 @@ class TaichiPolicy:
 
         Their weights are frozen from then on; the engine ranks them last.
         """
-        return self._nonfinite.to_numpy().astype(bool)
+        return self._read_rows(self._nonfinite, np.int32).astype(bool)
+
+    # -- rows ---------------------------------------------------------------------------------
+    def rows(self, start: int, stop: int):
+        """Individuals [start, stop) as a policy of their own, with this one's fields and kernels.
+
+        The view has the full API (its population is stop - start, its genomes, weights, episode
+        time and non-finite flags its own rows') and shares the compiled step kernel: views of one
+        policy cost no compilation, where a policy of their size would compile its own kernel.
+        Views of disjoint rows may be stepped from different threads. Closing the policy closes its
+        views; a view's `close` only stops that view. Only for a policy with threads=1.
+        """
+        if self._owner is not None:
+            raise ValueError("rows: take rows of the policy itself, not of a view")
+        if self.threads != 1 or not isinstance(self._step, FastLaunch):
+            raise ValueError(f"rows: only a policy with threads=1 has row views; this one has threads={self.threads}")
+        if not (isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer))):
+            raise ValueError(f"rows: start and stop must be ints; got {start!r}, {stop!r}")
+        if not 0 <= start < stop <= self.population:
+            raise ValueError(f"rows: need 0 <= start < stop <= {self.population}; got start={start}, stop={stop}")
+        view = copy.copy(self)
+        view._owner, view._tree, view._views = self, None, []
+        view._start, view.population = int(start), int(stop - start)
+        view._actions = np.zeros((view.population, self._actions.shape[1]), self.np_dtype)
+        launch = self._step
+        view._step = FastLaunch(launch._kernel, launch._example, launch._kinds)
+        view._begin_rows()
+        self._views.append(weakref.ref(view))
+        return view
+
+    def _begin_rows(self) -> None:
+        """A new view's own per-episode state (a subclass's episode time, say)."""
+
+    @property
+    def _whole(self) -> bool:
+        return self._owner is None
+
+    def _write_rows(self, field, array: np.ndarray) -> None:
+        """This policy's rows of `field` from `array` (population, ...)."""
+        if self._whole:
+            field.from_numpy(array)
+        else:
+            _rows_in(field, np.ascontiguousarray(array), self._start)
+
+    def _read_rows(self, field, dtype) -> np.ndarray:
+        """This policy's rows of `field`, a new (population, ...) array."""
+        if self._whole:
+            return field.to_numpy()
+        out = np.empty((self.population, *field.shape[1:]), dtype)
+        _rows_out(field, out, self._start)
+        return out
+
+    def _fill_rows(self, field, value, dtype) -> None:
+        if self._whole:
+            field.fill(value)
+        else:
+            self._write_rows(field, np.full((self.population, *field.shape[1:]), value, dtype))
 
     def close(self) -> None:
+        if self._owner is not None:  # a view: stop it; the fields are its owner's
+            self._step = _closed
+            return
+        for ref in self._views:
+            view = ref()
+            if view is not None:
+                view._step = _closed
+        self._views = []
         if self._tree is not None:
             self._tree.destroy()
             self._tree = None

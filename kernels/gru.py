@@ -43,19 +43,19 @@ class GRUPolicy(TaichiPolicy):
         self.reset()
 
     def set_genomes(self, genomes) -> None:
-        self._params.from_numpy(as_batch("genomes", genomes, (self.population, self.genome_size), self.np_dtype))
+        self._write_rows(self._params, as_batch("genomes", genomes, (self.population, self.genome_size), self.np_dtype))
 
     def reset(self, weights=None, seed=0) -> None:
-        self._h.fill(0)
-        self._nonfinite.fill(0)
+        self._fill_rows(self._h, 0, self.np_dtype)
+        self._fill_rows(self._nonfinite, 0, np.int32)
 
     def hidden_state(self) -> np.ndarray:
-        return self._h.to_numpy()
+        return self._read_rows(self._h, self.np_dtype)
 
     def step(self, obs, out=None) -> np.ndarray:
         obs = self._check_obs(obs, self.obs_dim)
         out = self._check_out(out, self._actions.shape[1])
-        self._step(obs, out, self.population)
+        self._step(obs, out, self.population, self._start)
         return out
 
     def _build_step_kernel(self, loop_config):
@@ -67,14 +67,14 @@ class GRUPolicy(TaichiPolicy):
         params, h, gates, nonfinite = self._params, self._h, self._gates, self._nonfinite
 
         @ti.kernel
-        def step_kernel(obs: ti.types.ndarray(ndim=2), out: ti.types.ndarray(ndim=2), count: ti.i32):
+        def step_kernel(obs: ti.types.ndarray(ndim=2), out: ti.types.ndarray(ndim=2), count: ti.i32, start: ti.i32):
             ti.loop_config(**loop_config)
             for index in range(count):
-                p = individual(index, limit)
+                p = individual(start + index, limit)
                 for g in range(3 * H):
                     from_input = params[p, b + g]
                     for j in range(n):
-                        from_input += params[p, wx + g * n + j] * obs[p, j]
+                        from_input += params[p, wx + g * n + j] * obs[index, j]
                     from_hidden = ti.cast(0.0, real)
                     for j in range(H):
                         from_hidden += params[p, wh + g * H + j] * h[p, j]
@@ -93,9 +93,9 @@ class GRUPolicy(TaichiPolicy):
                     for j in range(H):
                         total += params[p, wo + i * H + j] * h[p, j]
                     a = fast_tanh(total)
-                    out[p, i] = a
+                    out[index, i] = a
                     bad |= ti.cast(is_nonfinite(a, double), ti.i32)
                 nonfinite[p] = bad
 
-        example = (np.zeros((self.population, self.sizes[0]), self.np_dtype), self._actions, self.population)
+        example = (np.zeros((self.population, self.sizes[0]), self.np_dtype), self._actions, self.population, 0)
         return self._launcher(step_kernel, example)

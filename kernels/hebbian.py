@@ -125,7 +125,7 @@ class HebbianMLP(TaichiPolicy):
             block = g[:, start : start + size].reshape(self.population, self.num_coefficients, o, i)
             planes.append(block.transpose(0, 1, 3, 2).reshape(self.population, self.num_coefficients, i * o))
             start += size
-        self._coef.from_numpy(np.ascontiguousarray(np.concatenate(planes, axis=2)))
+        self._write_rows(self._coef, np.ascontiguousarray(np.concatenate(planes, axis=2)))
 
     def reset(self, weights=None, seed=0) -> None:
         """Start an episode: W0 ~ U(-init_range, init_range) (or the given list of (P, out, in)), buffers
@@ -154,8 +154,8 @@ class HebbianMLP(TaichiPolicy):
                 )
             )
             self._drawn_w0 = (None, None) if seeds is None else (seeds.copy(), flat)
-        self._W.from_numpy(flat)
-        self._nonfinite.fill(0)
+        self._write_rows(self._W, flat)
+        self._fill_rows(self._nonfinite, 0, np.int32)
         self.t = 0
 
     @property
@@ -178,13 +178,13 @@ class HebbianMLP(TaichiPolicy):
         slot = self.t % self.window
         filled = min(self.t + 1, self.window)
         do_update = int(self.t % self._update_every == 0)
-        self._step(obs, out, self.population, slot, filled, do_update, key=do_update)
+        self._step(obs, out, self.population, self._start, slot, filled, do_update, key=do_update)
         self.t += 1
         return out
 
     def weights(self) -> list[np.ndarray]:
         """Current weights, one (P, out, in) array per layer (copies)."""
-        flat = self._W.to_numpy()
+        flat = self._read_rows(self._W, self.np_dtype)
         return [
             np.ascontiguousarray(w.transpose(0, 2, 1))
             for w in split_layers(flat, [(i, o) for o, i in self.layer_shapes])
@@ -192,7 +192,11 @@ class HebbianMLP(TaichiPolicy):
 
     def set_plastic(self, mask) -> None:
         """(P,) bool: False freezes that individual's weights (forward passes and buffers go on)."""
-        self._plastic.from_numpy(as_mask("mask", mask, self.population).astype(np.int32))
+        self._write_rows(self._plastic, as_mask("mask", mask, self.population).astype(np.int32))
+
+    def _begin_rows(self) -> None:
+        self.t = 0
+        self._drawn_w0 = (None, None)
 
     # -- kernel ---------------------------------------------------------------------------------
     # How the loops are written decides the speed (about 3x), not the result:
@@ -285,14 +289,15 @@ class HebbianMLP(TaichiPolicy):
             obs: ti.types.ndarray(ndim=2),
             out: ti.types.ndarray(ndim=2),
             count: ti.i32,
+            start: ti.i32,
             slot: ti.i32,
             filled: ti.i32,
             do_update: ti.i32,
         ):
             ti.loop_config(**loop_config)
             for index in range(count):
-                p = individual(index, limit)
-                load_observation(p, obs, act, n_obs)
+                p = individual(start + index, limit)
+                load_observation(p, index, obs, act, n_obs)
                 for k in ti.static(range(len(layout))):
                     n_in, n_out, first_in, first_out, first_w = ti.static(layout[k])
                     # The sums build up in `act` (memory), not in registers: register sums would let
@@ -311,7 +316,7 @@ class HebbianMLP(TaichiPolicy):
                         y[i] = vector_tanh(act[p, first_out + i], double)
                     for i in ti.static(range(n_out)):
                         act[p, first_out + i] = y[i]
-                bad = emit_actions(p, act, last[3], last[1], out, nonfinite, double)
+                bad = emit_actions(p, index, act, last[3], last[1], out, nonfinite, double)
 
                 if ti.static(window > 1):
                     for u in range(n_units):
@@ -331,5 +336,5 @@ class HebbianMLP(TaichiPolicy):
                         bad |= update_layer(p, k)
                 nonfinite[p] = bad
 
-        example = (np.zeros((self.population, n_obs), self.np_dtype), self._actions, self.population, 0, 1, 1)
+        example = (np.zeros((self.population, n_obs), self.np_dtype), self._actions, self.population, 0, 0, 1, 1)
         return self._launcher(step_kernel, example)

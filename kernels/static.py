@@ -41,15 +41,15 @@ class StaticMLP(TaichiPolicy):
         self._step = self._step_launcher(self._build_step_kernel)
 
     def set_genomes(self, genomes) -> None:
-        self._params.from_numpy(as_batch("genomes", genomes, (self.population, self.genome_size), self.np_dtype))
+        self._write_rows(self._params, as_batch("genomes", genomes, (self.population, self.genome_size), self.np_dtype))
 
     def reset(self, weights=None, seed=0) -> None:
-        self._nonfinite.fill(0)
+        self._fill_rows(self._nonfinite, 0, np.int32)
 
     def step(self, obs, out=None) -> np.ndarray:
         obs = self._check_obs(obs, self.sizes[0])
         out = self._check_out(out, self._actions.shape[1])
-        self._step(obs, out, self.population)
+        self._step(obs, out, self.population, self._start)
         return out
 
     def _build_step_kernel(self, loop_config):
@@ -58,11 +58,11 @@ class StaticMLP(TaichiPolicy):
         params, act, nonfinite = self._params, self._act, self._nonfinite
 
         @ti.kernel
-        def step_kernel(obs: ti.types.ndarray(ndim=2), out: ti.types.ndarray(ndim=2), count: ti.i32):
+        def step_kernel(obs: ti.types.ndarray(ndim=2), out: ti.types.ndarray(ndim=2), count: ti.i32, start: ti.i32):
             ti.loop_config(**loop_config)
             for index in range(count):
-                p = individual(index, limit)
-                load_observation(p, obs, act, n_obs)
+                p = individual(start + index, limit)
+                load_observation(p, index, obs, act, n_obs)
                 for k in ti.static(range(len(layout))):
                     n_in, n_out, first_in, first_out, first_param = ti.static(layout[k])
                     for i in range(n_out):
@@ -72,7 +72,7 @@ class StaticMLP(TaichiPolicy):
                         if ti.static(bias):
                             total += params[p, first_param + n_out * n_in + i]
                         act[p, first_out + i] = fast_tanh(total)
-                nonfinite[p] = emit_actions(p, act, last[3], last[1], out, nonfinite, double)
+                nonfinite[p] = emit_actions(p, index, act, last[3], last[1], out, nonfinite, double)
 
-        example = (np.zeros((self.population, self.sizes[0]), self.np_dtype), self._actions, self.population)
+        example = (np.zeros((self.population, self.sizes[0]), self.np_dtype), self._actions, self.population, 0)
         return self._launcher(step_kernel, example)

@@ -162,6 +162,8 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
         norm.merge(*evaluator.evaluate(genomes, 0, norm).obs_delta)  # a non-trivial normalizer
         results[threads] = (evaluator.evaluate(genomes, 4, norm), norm)
         assert len(evaluator.lanes) == threads
+        # the lanes step their rows of one policy: one compiled step kernel whatever the lane count
+        assert all(lane.policy._step._kernel is evaluator.policy._step._kernel for lane in evaluator.lanes)
         evaluator.close()
     first, norm = results[1]
     for threads in (2, 3):  # bit-identical at any thread count, observation statistics included

@@ -168,3 +168,53 @@ def test_reset_redraws_w0_only_for_other_seeds():
     net.reset(seed=seeds_a)
     expect(seeds_a)
     net.close()
+
+
+@pytest.mark.parametrize("name", ["hebbian-max-float32", "hebbian-oja-float64", "static", "gru"])
+def test_row_views_step_as_policies_of_their_own(name):
+    """`rows` views of one policy, stepped in turn, give what policies of their size give alone,
+    and launch their owner's compiled kernel."""
+    make, cls = POLICIES[name], CLASSES[name.split("-")[0]]
+    owner = make(cls, 9, 1)
+    views = [owner.rows(0, 4), owner.rows(4, 9)]
+    alone = [make(cls, 4, 1), make(cls, 5, 1)]
+    assert all(view._step._kernel is owner._step._kernel for view in views)
+    assert [view.population for view in views] == [4, 5]
+    rng = np.random.default_rng(6)
+    for view, net in zip(views, alone):
+        genomes = rng.uniform(-1, 1, (net.population, net.genome_size))
+        seeds = rng.integers(0, 1000, net.population)
+        for policy in (view, net):
+            policy.set_genomes(genomes)
+            policy.reset(seed=seeds) if isinstance(net, kernels.HebbianMLP) else policy.reset()
+    for t in range(40):
+        for view, net in zip(views, alone):
+            obs = rng.normal(0, 1.5, (net.population, net.sizes[0]))
+            np.testing.assert_array_equal(view.step(obs), net.step(obs), err_msg=f"step {t}")
+    for view, net in zip(views, alone):
+        np.testing.assert_array_equal(view.nonfinite(), net.nonfinite())
+        if isinstance(net, kernels.HebbianMLP):
+            for w_view, w_net in zip(view.weights(), net.weights()):
+                np.testing.assert_array_equal(w_view, w_net)
+        if isinstance(net, kernels.GRUPolicy):
+            np.testing.assert_array_equal(view.hidden_state(), net.hidden_state())
+    views[0].close()  # stops that view only
+    with pytest.raises(RuntimeError, match="closed"):
+        views[0].step(np.zeros((4, owner.sizes[0])))
+    assert np.isfinite(views[1].step(np.zeros((5, owner.sizes[0])))).all()
+    owner.close()  # closes the views with it
+    with pytest.raises(RuntimeError, match="closed"):
+        views[1].step(np.zeros((5, owner.sizes[0])))
+
+
+def test_rows_refuses_what_it_cannot_view():
+    net = kernels.HebbianMLP((5, 4, 3), 6, threads=1)
+    for start, stop in ((0, 0), (-1, 3), (2, 7), (4, 2)):
+        with pytest.raises(ValueError, match="rows: need 0 <= start < stop <= 6"):
+            net.rows(start, stop)
+    with pytest.raises(ValueError, match="rows: take rows of the policy itself"):
+        net.rows(0, 3).rows(0, 1)
+    if kernels.threads() >= 2:
+        with pytest.raises(ValueError, match="threads=1"):
+            kernels.HebbianMLP((5, 4, 3), 6, threads=2).rows(0, 3)
+    net.close()
