@@ -448,7 +448,7 @@ class TaichiPolicy:
         launch = self._step
         view._step = FastLaunch(launch._kernel, launch._example, launch._kinds)
         view._begin_rows()
-        self._views.append(weakref.ref(view))
+        self._views = [ref for ref in self._views if ref() is not None] + [weakref.ref(view)]
         return view
 
     def _begin_rows(self) -> None:

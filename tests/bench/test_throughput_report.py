@@ -224,3 +224,14 @@ def test_lane_interference_measures_every_variant(capsys):
     lane_interference.main(["--task", "Swimmer-v5", "--sims", "2", "--steps", "3", "--rounds", "1", "--work-us", "10"])
     out = capsys.readouterr().out
     assert all(name in out for name in names)
+
+
+def test_evaluator_build_times_each_lane_count(capsys):
+    """benchmarks.evaluator_build: one positive time per requested lane count, each evaluator built
+    with that many lanes."""
+    from benchmarks import evaluator_build
+
+    seconds = evaluator_build.main(["--task", "Hopper-v5", "--individuals", "2", "--lanes", "1,2"])
+    assert len(seconds) == 2 and all(s > 0 for s in seconds)
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [line.split(": ")[1].split(" lanes")[0] for line in lines] == ["1", "2"]
