@@ -204,9 +204,8 @@ class _Lane:
         policy.nonfinite()
 
     def close(self) -> None:
+        """Close the pool; the policy is the evaluator's (closing it stops the lanes' rows)."""
         self.pool.close()
-        if self.policy is not None:
-            self.policy.close()
 
     def run(
         self, genomes: np.ndarray, env_seeds: np.ndarray, weight_seeds: np.ndarray, settings: StepSettings, steps: int

@@ -435,7 +435,9 @@ class TaichiPolicy:
         """
         if self._owner is not None:
             raise ValueError("rows: take rows of the policy itself, not of a view")
-        if self.threads != 1 or not isinstance(self._step, FastLaunch):
+        if self._tree is None:
+            raise ValueError("rows: this policy was closed")
+        if self.threads != 1:
             raise ValueError(f"rows: only a policy with threads=1 has row views; this one has threads={self.threads}")
         if not (isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer))):
             raise ValueError(f"rows: start and stop must be ints; got {start!r}, {stop!r}")
