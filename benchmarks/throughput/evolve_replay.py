@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .measure import steal_share, stolen_seconds
+from .measure import median_interval, steal_share, stolen_seconds
+from .report import interval_basis, interval_text
 from .ways import Replay, engine_config, quiet_native_output, record_evaluation
 
 _NOT_MEASURES = ("generation", "env_steps")
@@ -184,6 +185,8 @@ def measure(
             for key in rows[0]
             if key not in _NOT_MEASURES and all(key in row for row in counted)
         },
+        # how well the generations pin the two target ratios down
+        intervals={key: median_interval(row[key] for row in counted) for key in ("ratio", "cpu_ratio")},
     )
 
 
@@ -215,6 +218,16 @@ def format_report(report: dict) -> str:
         f"{median['ratio']:.3f} | {median['engine_cpu_us']:.1f} | {median['replay_cpu_us']:.1f} | "
         f"{median['cpu_ratio']:.3f} | {100 * median['lanes_rest_share']:.1f} % | {_steal_cell(median)} |",
         "",
+    ]
+    intervals = report.get("intervals") or {}
+    if intervals.get("ratio") and intervals.get("cpu_ratio"):
+        lines += [
+            f"The medians' distribution-free intervals over generations {first}-{report['generations']} "
+            f"({interval_basis(intervals['ratio'])}): ratio {interval_text(intervals['ratio'])}, CPU ratio "
+            f"{interval_text(intervals['cpu_ratio'])}.",
+            "",
+        ]
+    lines += [
         "evolve: the whole loop per generation (ask, evaluation, tell, statistics, checkpoints, log), "
         "less the inserted recording and replay; replay: the same generation's trajectories, physics "
         "alone, right after it. Ratios are medians of the per-generation ratios. Lanes, all but physics: "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import resource
 import statistics
@@ -68,6 +69,27 @@ def steal_share(stolen: float | None, wall: float) -> float | None:
     """The share of the machine's vCPU-seconds in `wall` seconds that the host took (`stolen`
     CPU-seconds, the difference of two `stolen_seconds` readings)."""
     return None if stolen is None else stolen / (max(wall, 1e-12) * (os.cpu_count() or 1))
+
+
+def median_interval(values, coverage: float = 0.9) -> dict | None:
+    """A distribution-free interval for the median of what the values are draws of (rounds' or
+    generations' ratios on a machine whose speed drifts): the order statistics x_(k) and
+    x_(n+1-k) of the n values with the largest k whose coverage, 1 - 2 P(Bin(n, 1/2) <= k - 1), is
+    at least `coverage`; k = 1 (the range) where even that falls short. Valid for independent draws
+    of any continuous distribution, so it says whether n rounds pin a ratio down, e.g. to one side
+    of a target. {"low", "high", "coverage", "n", "k"}; None for no values."""
+    xs = sorted(float(v) for v in values)
+    n = len(xs)
+    if n == 0:
+        return None
+
+    def covered(k: int) -> float:
+        return 1.0 - 2.0 * sum(math.comb(n, j) for j in range(k)) / 2.0**n
+
+    k = 1
+    while 2 * (k + 1) <= n + 1 and covered(k + 1) >= coverage:
+        k += 1
+    return {"low": xs[k - 1], "high": xs[n - k], "coverage": max(covered(k), 0.0), "n": n, "k": k}
 
 
 def interleaved(
@@ -195,6 +217,11 @@ def measure_population(
             return None
         return statistics.median(cx / cy for cx, cy in zip(cpu[x], cpu[y]))
 
+    def paired_interval(x: str, y: str, values: dict) -> dict | None:
+        if x not in values or y not in values:
+            return None
+        return median_interval([vx / vy for vx, vy in zip(values[x], values[y])])
+
     def paired(x: str, y: str) -> float | None:
         """Median over rounds of the ratio within each round: the machine's speed drifts between
         rounds far more than between two neighbouring runs, and the pairs cancel that drift."""
@@ -230,6 +257,11 @@ def measure_population(
                     "older": cpu_med.get("older"),
                 },
                 cpu_engine_over_replay=cpu_paired(engine, f"replay/{threads}"),
+                # how well the rounds pin the two target ratios down
+                intervals={
+                    "b_over_a_same": paired_interval(engine, f"replay/{threads}", rates),
+                    "cpu_engine_over_replay": paired_interval(engine, f"replay/{threads}", cpu),
+                },
                 cpu_by_thread={
                     kind: thread_med.get(f"{kind}/{threads}")
                     for kind in ("physics", "replay", "engine", "replay-batch")

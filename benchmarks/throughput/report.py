@@ -49,6 +49,30 @@ def _ratio(value) -> str:
     return "-" if value is None else f"{value:.2f}"
 
 
+def interval_text(interval: dict | None, over: bool = False) -> str:
+    """`measure.median_interval`'s interval as "lo-hi" (ratios) or "+lo to +hi %" (over: ratio - 1)."""
+    if interval is None:
+        return "-"
+    if over:
+        return f"{100 * (interval['low'] - 1):+.1f} to {100 * (interval['high'] - 1):+.1f} %"
+    return f"{interval['low']:.2f}-{interval['high']:.2f}"
+
+
+def interval_basis(interval: dict) -> str:
+    n, k = interval["n"], interval["k"]
+    return f"x({k})..x({n + 1 - k}) of {n}, {interval['coverage']:.0%} for independent draws"
+
+
+def _intervals_line(intervals: dict) -> str:
+    rate, cpu = intervals.get("b_over_a_same"), intervals.get("cpu_engine_over_replay")
+    if rate is None or cpu is None:
+        return ""
+    return (
+        f"the medians' distribution-free intervals over the rounds ({interval_basis(rate)}): "
+        f"b/a* {interval_text(rate)}, CPU (b) over (a*) {interval_text(cpu, over=True)}"
+    )
+
+
 def format_report(report: dict) -> str:
     s = report["settings"]
     lines = [
@@ -90,6 +114,10 @@ def format_report(report: dict) -> str:
                 else f" (median of the per-round ratios {_over(row['cpu_engine_over_replay'], 1.0)})"
             )
         )
+    for row in report["rows"]:
+        interval_line = _intervals_line(row.get("intervals") or {})
+        if interval_line:
+            lines.append(f"{row['P']:>6} {row['threads']:>3}  {interval_line}")
     lines.append(
         "the process CPU by thread (us per env-step): in the way's own threads (the engine's lanes, the "
         "floors' workers) | in every other thread (Taichi's, MuJoCo's, the interpreter's) | threads that ended"

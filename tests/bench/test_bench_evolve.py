@@ -50,6 +50,11 @@ def test_bench_evolve_command_and_bad_task(tmp_path):
     assert "median (2-2)" in out.stdout and "host steal: evolve / replay" in out.stdout
     report = json.loads(path.read_text())
     assert report["task"] == "HalfCheetah-v5" and len(report["rows"]) == 2
+    # the medians over generation 2 alone: the interval is its own value
+    for key in ("ratio", "cpu_ratio"):
+        interval = report["intervals"][key]
+        assert interval["n"] == 1 and interval["low"] == interval["high"] == report["rows"][1][key]
+    assert "distribution-free intervals over generations 2-2" in out.stdout
     bad = run_cli("bench", "evolve", "--task", "Nope-v0")
     assert bad.returncode == 2
     assert bad.stderr.strip().startswith("error: --task must be one of") and "Traceback" not in bad.stderr

@@ -75,12 +75,37 @@ def test_bench_command_writes_the_report_as_json(tmp_path):
         assert loop["seconds_first"] > 0 and loop["seconds_late"] > 0 and loop["late_rows"] == 1000, loop
         counters = row["physics_counters"]
         assert set(counters) == {"random", "engine"} and all(c["nefc"] >= 0 for c in counters.values())
+        # one round: the interval is that round's ratio itself, of coverage 0
+        for key in ("b_over_a_same", "cpu_engine_over_replay"):
+            interval = row["intervals"][key]
+            assert interval["n"] == 1 and interval["low"] == interval["high"] == pytest.approx(row[key]), interval
     assert [m["P"] for m in report["memory"]] == [4, 6] and all(m["peak_rss_mib"] > 0 for m in report["memory"])
     assert report["process_peak_rss_mib"] > 0 and "VmHWM" in report["memory_method"]
+    assert "the medians' distribution-free intervals over the rounds (x(1)..x(1) of 1" in out.stdout
     assert report["startup"] is None
     if sys.platform == "linux":  # the host's steal over the run, from /proc/stat
         assert 0 <= report["host_steal"] < 1 and "host steal: the hypervisor took" in out.stdout
     assert not [p for p in tmp_path.iterdir() if p.name != "report.json"]
+
+
+@pytest.mark.parametrize("n", [3, 5, 9, 11, 20])
+def test_the_median_interval_covers_the_median_as_often_as_it_says(n):
+    """Draws of a skewed distribution (a lognormal, median 1): the share of n-draw intervals that hold
+    the true median is the coverage claimed, and no interval is narrower than one that claims less."""
+    from benchmarks.throughput.measure import median_interval
+
+    rng = np.random.default_rng()
+    trials = 4000
+    draws = rng.lognormal(0.0, 0.5, (trials, n))
+    intervals = [median_interval(row) for row in draws]
+    coverage = intervals[0]["coverage"]
+    assert all(i["coverage"] == coverage and i["low"] <= i["high"] for i in intervals)
+    assert coverage >= 0.9 or intervals[0]["k"] == 1  # the range, where nothing narrower reaches 90 %
+    held = np.mean([i["low"] <= 1.0 <= i["high"] for i in intervals])
+    # binomial standard error of the share at 4000 trials: <= 0.008
+    assert abs(held - coverage) < 0.035, (n, held, coverage)
+    assert median_interval([]) is None
+    assert median_interval([2.0, 1.0, 3.0]) == {"low": 1.0, "high": 3.0, "coverage": 0.75, "n": 3, "k": 1}
 
 
 @pytest.mark.slow
