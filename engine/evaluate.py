@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -183,6 +184,7 @@ class _Lane:
         self.returns = np.zeros(n)
         self.seen = _ObsAccumulator(n, self.obs_dim)
         self.env_steps = 0
+        self.finished = False
 
     def attach(self, policy) -> None:
         """Drive the lane's simulations with `policy` (population n: the lane's rows of the evaluator's)."""
@@ -211,13 +213,26 @@ class _Lane:
         self, genomes: np.ndarray, env_seeds: np.ndarray, weight_seeds: np.ndarray, settings: StepSettings, steps: int
     ) -> None:
         """One rollout of every simulation of the lane; results stay in the lane's buffers."""
-        rollout, seen, returns = self.rollout, self.seen, self.returns
+        self.begin(genomes, env_seeds, weight_seeds, settings)
+        self.advance(steps)
+
+    def begin(
+        self, genomes: np.ndarray, env_seeds: np.ndarray, weight_seeds: np.ndarray, settings: StepSettings
+    ) -> None:
+        """Begin a rollout: the genomes, the initial weights, the environments' resets."""
         self.policy.set_genomes(genomes)
         self.policy.reset(seed=weight_seeds)
-        obs = rollout.start(env_seeds, settings)
-        seen.start(obs)
-        returns.fill(0.0)
-        for _ in range(steps):
+        self.seen.start(self.rollout.start(env_seeds, settings))
+        self.returns.fill(0.0)
+        self.env_steps = 0
+        self.finished = False
+
+    def advance(self, steps: int) -> bool:
+        """Up to `steps` more control steps of the rollout `begin` began; True once every
+        simulation has stopped."""
+        rollout, seen, returns = self.rollout, self.seen, self.returns
+        obs = rollout.obs  # updated in place by every step
+        for _ in range(0 if self.finished else steps):
             live = rollout.live
             if live is None:
                 seen.add(obs)
@@ -229,8 +244,10 @@ class _Lane:
             else:
                 returns[ids] += reward
             if rollout.end_episodes(terminated):
+                self.finished = True
                 break
         self.env_steps = rollout.env_steps
+        return self.finished
 
 
 class Evaluator:
@@ -299,6 +316,65 @@ class Evaluator:
     ) -> SimulationResults:
         """`evaluate`'s rollouts, per simulation and not yet reduced: the blocks of several evaluators
         (processes) over consecutive individuals reduce to exactly what one evaluator gives."""
+        lane_args = self._lane_args(genomes, generation, obs_norm, individuals)
+        steps = self.config.task.steps
+        self._in_lanes(lambda lane, args: lane.run(*args, steps), lane_args)
+        return self._results()
+
+    def simulate_in_segments(
+        self,
+        genomes: np.ndarray,
+        generation: int,
+        obs_norm: RunningNorm,
+        every: int,
+        between: Callable[[int], None],
+        individuals: np.ndarray | None = None,
+    ) -> SimulationResults:
+        """`simulate`, with every lane stopped after its start (resets, genomes, initial weights)
+        and after each `every` control steps, while `between(steps so far)` runs in the caller's
+        thread: for measurements that interleave other work at fixed points of the rollouts
+        (`benchmarks.paired_segments`). The same numbers as `simulate`."""
+        if not isinstance(every, int) or every < 1:
+            raise ValueError(f"every must be a positive integer; got {every!r}")
+        lane_args = self._lane_args(genomes, generation, obs_norm, individuals)
+        self._in_lanes(lambda lane, args: lane.begin(*args), lane_args)
+        between(0)
+        done, steps = 0, self.config.task.steps
+        while done < steps:
+            count = min(every, steps - done)
+            finished = self._in_lanes(lambda lane, _: lane.advance(count), lane_args)
+            done += count
+            between(done)
+            if all(finished):
+                break
+        return self._results()
+
+    def _in_lanes(self, work: Callable, lane_args: list) -> list:
+        """work(lane, its args) in every lane at once (lane 0 in the caller's thread); their results."""
+        futures = [self._executor.submit(work, lane, args) for lane, args in zip(self.lanes[1:], lane_args[1:])]
+        try:
+            first = work(self.lanes[0], lane_args[0])
+        finally:
+            for future in futures:  # every lane finishes before its buffers are read or reused
+                future.exception()
+        return [first] + [future.result() for future in futures]
+
+    def _results(self) -> SimulationResults:
+        lanes = self.lanes
+        return SimulationResults(
+            returns=np.concatenate([lane.returns for lane in lanes]),
+            nonfinite=np.concatenate([lane.policy.nonfinite() for lane in lanes]),
+            counts=np.concatenate([lane.seen.counts for lane in lanes]),
+            shift=np.concatenate([lane.seen.shift for lane in lanes]),
+            s1=np.concatenate([lane.seen.s1 for lane in lanes]),
+            s2=np.concatenate([lane.seen.s2 for lane in lanes]),
+            env_steps=sum(lane.env_steps for lane in lanes),
+        )
+
+    def _lane_args(
+        self, genomes: np.ndarray, generation: int, obs_norm: RunningNorm, individuals: np.ndarray | None
+    ) -> list[tuple]:
+        """Per lane: its rows of the genomes, its env and W0 seeds and the step settings."""
         config, repeats = self.config, self.repeats
         genomes = np.asarray(genomes, np.float64)
         if genomes.shape != (self.num_individuals, self.genome_size):
@@ -325,26 +401,9 @@ class Evaluator:
         def lane_args(lane: _Lane):
             sims = slice(lane.start, lane.stop)
             rows = genomes[sims] if repeats == 1 else genomes[np.arange(lane.start, lane.stop) // repeats]
-            return rows, env_seeds[sims], weight_seeds[sims], settings, config.task.steps
+            return rows, env_seeds[sims], weight_seeds[sims], settings
 
-        futures = [self._executor.submit(lane.run, *lane_args(lane)) for lane in self.lanes[1:]]
-        try:
-            self.lanes[0].run(*lane_args(self.lanes[0]))
-        finally:
-            for future in futures:  # every lane finishes before its buffers are read or reused
-                future.exception()
-        for future in futures:
-            future.result()
-        lanes = self.lanes
-        return SimulationResults(
-            returns=np.concatenate([lane.returns for lane in lanes]),
-            nonfinite=np.concatenate([lane.policy.nonfinite() for lane in lanes]),
-            counts=np.concatenate([lane.seen.counts for lane in lanes]),
-            shift=np.concatenate([lane.seen.shift for lane in lanes]),
-            s1=np.concatenate([lane.seen.s1 for lane in lanes]),
-            s2=np.concatenate([lane.seen.s2 for lane in lanes]),
-            env_steps=sum(lane.env_steps for lane in lanes),
-        )
+        return [lane_args(lane) for lane in self.lanes]
 
 
 @dataclass

@@ -3,6 +3,7 @@ population, each a candidate with `run()` -> (env-steps, seconds); see `benchmar
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import os
 import sys
@@ -406,29 +407,44 @@ class Replay:
                 pool.sims = BatchSimulations(pool.models, pool.num_envs, 1)
         self.seeds = seeds
         self.steps = [[] for _ in self.split.pools]  # per pool: (actions, local ids or None)
-        for actions, ids in steps:
+        self.step_numbers = [[] for _ in self.split.pools]  # per pool: the rollout step of each entry
+        for t, (actions, ids) in enumerate(steps):
             for k, (start, stop) in enumerate(self.split.bounds):
                 if ids is None:
                     self.steps[k].append((actions[start:stop], None))
+                    self.step_numbers[k].append(t)
                     continue
                 lo, hi = np.searchsorted(ids, [start, stop])
                 if hi > lo:
                     local = ids[lo:hi] - start
                     self.steps[k].append((actions[lo:hi], None if len(local) == stop - start else local))
+                    self.step_numbers[k].append(t)
 
     @property
     def work_threads(self) -> set[int]:
         return self.split.work_threads
 
-    def run(self, counters: list | None = None) -> tuple[int, float]:
+    def reset(self) -> None:
+        """Every simulation back to the recorded rollout's start (untimed)."""
         for (start, stop), pool in zip(self.split.bounds, self.split.pools):
             pool.reset(self.seeds[start:stop])
+
+    def run(self, counters: list | None = None) -> tuple[int, float]:
+        self.reset()
+        return self.run_steps(0, None, counters)
+
+    def run_steps(self, first: int, stop: int | None, counters: list | None = None) -> tuple[int, float]:
+        """The recorded rollout's steps [first, stop) (None: to its end), from where `reset` and the
+        calls before left the simulations; (env-steps, seconds)."""
 
         def work(k: int) -> int:
             pool = self.split.pools[k]
             task, sims, env_steps = pool.task, pool.sims, 0
             counter = None if counters is None else counters[k]
-            for actions, ids in self.steps[k]:
+            numbers = self.step_numbers[k]
+            lo = bisect.bisect_left(numbers, first)
+            hi = len(numbers) if stop is None else bisect.bisect_left(numbers, stop)
+            for actions, ids in self.steps[k][lo:hi]:
                 task.apply_actions(sims, actions, ids)
                 env_steps += len(actions)
                 if counter is not None:

@@ -260,3 +260,41 @@ def test_evaluator_build_times_each_lane_count(capsys):
     assert len(seconds) == 2 and all(s > 0 for s in seconds)
     lines = capsys.readouterr().out.strip().splitlines()
     assert [line.split(": ")[1].split(" lanes")[0] for line in lines] == ["1", "2"]
+
+
+def test_paired_segments_pair_the_same_steps_of_the_same_simulations(tmp_path, capsys):
+    """benchmarks.paired_segments: one pair per segment of every rollout (Hopper autoresets in the
+    bench's config: every step runs), each replaying exactly as many env-steps as the engine's
+    segment took, positive ratios; main prints the report and writes it as JSON; bad options are a
+    one-line error."""
+    import json
+
+    from benchmarks import paired_segments
+
+    report = paired_segments.measure("Hopper-v5", population=6, threads=2, steps=30, segment=7, rollouts=2)
+    pairs = report["pairs"]
+    assert [p["segment"] for p in pairs] == [0, 1, 2, 3, 4] * 2
+    assert [p["engine_steps"] for p in pairs] == [42, 42, 42, 42, 12] * 2
+    assert all(p["replay_steps"] == p["engine_steps"] for p in pairs)
+    assert all(p["cpu_ratio"] > 0 and p["b_over_a_same"] > 0 and p["lanes_rest_over_replay"] > 0 for p in pairs)
+    assert all(p["physics_in_lanes_over_replay"] > -1 for p in pairs)
+    assert all(0 < p["engine_busy"] < 1.5 and 0 < p["replay_busy"] < 1.5 for p in pairs)
+    for key, interval in report["intervals"].items():
+        assert interval["n"] == 10 and interval["low"] <= report["median"][key] <= interval["high"], key
+    assert report["setup_cpu_us_per_simulation"] > 0
+    path = tmp_path / "paired.json"
+    paired_segments.main(
+        ["--task", "Swimmer-v5", "--population", "4", "--steps", "10", "--segment", "5", "--rollouts", "1",
+         "--json", str(path)]
+    )  # fmt: skip
+    out = capsys.readouterr().out
+    assert "process CPU per env-step, engine over replay" in out and "(2 pairs)" in out
+    assert len(json.loads(path.read_text())["pairs"]) == 2
+    bad = subprocess.run(
+        [sys.executable, "-m", "benchmarks.paired_segments", "--segment", "0"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "--segment must be at least 1" in bad.stderr and "Traceback" not in bad.stderr

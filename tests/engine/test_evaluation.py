@@ -180,6 +180,42 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
     np.testing.assert_allclose(first.obs_delta[2], state["m2"], rtol=1e-11)
 
 
+@pytest.mark.parametrize("episode,every", [("stop", 7), ("reset", 40)])
+def test_segmented_rollouts_equal_plain_ones(episode, every):
+    """simulate_in_segments stops the lanes at the start and every `every` steps (Hopper's "stop"
+    episodes end before the rollout does) and gives exactly what simulate gives."""
+    from engine.evaluate import SimulationResults
+
+    config = small_config(task_id="Hopper-v5", task={"steps": 60, "episode": episode}, repeats=2)
+    evaluator = Evaluator(config, 5, threads=2)
+    try:
+        genomes = np.random.default_rng().uniform(-1, 1, (5, evaluator.genome_size))
+        norm = RunningNorm(evaluator.obs_dim)
+        norm.merge(*evaluator.evaluate(genomes, 0, norm).obs_delta)
+        plain = evaluator.simulate(genomes, 3, norm)
+        calls = []
+
+        def between(done):  # the lanes are all stopped here: their step counts stay put
+            calls.append((done, sum(lane.env_steps for lane in evaluator.lanes)))
+
+        segmented = evaluator.simulate_in_segments(genomes, 3, norm, every, between)
+        for field in ("returns", "nonfinite", "counts", "shift", "s1", "s2"):
+            np.testing.assert_array_equal(getattr(segmented, field), getattr(plain, field), err_msg=field)
+        assert segmented.env_steps == plain.env_steps
+        done = [d for d, _ in calls]
+        assert done[0] == 0 and calls[0][1] == 0 and done == sorted(set(done))
+        assert all(d % every == 0 or d == 60 for d in done) and done[-1] <= 60
+        if episode == "reset":  # autoreset: every segment runs, to the last step
+            assert done == list(range(0, 60, every)) + [60] and calls[-1][1] == plain.env_steps
+            assert [count for _, count in calls] == [d * 10 for d in done]  # 5 individuals x 2 repeats
+        with pytest.raises(ValueError, match="every must be a positive integer"):
+            evaluator.simulate_in_segments(genomes, 3, norm, 0, between)
+        again = SimulationResults.finish([evaluator.simulate(genomes, 3, norm)], evaluator)
+        np.testing.assert_array_equal(again.returns, SimulationResults.finish([plain], evaluator).returns)
+    finally:
+        evaluator.close()
+
+
 def test_obs_accumulator_matches_batch_statistics_and_drops_nonfinite_rows():
     rng = np.random.default_rng(5)
     n, dim, steps = 6, 4, 50
