@@ -1,7 +1,8 @@
 """The engine against its own replayed physics, segment by segment: ratios a drifting machine barely moves.
 
-    python -m benchmarks.paired_segments [--task HalfCheetah-v5] [--population 512] [--threads 2]
+    python run.py bench paired [--task HalfCheetah-v5] [--population 512] [--threads 2]
         [--steps 1000] [--segment 20] [--rollouts 2] [--genomes-from RUN] [--json FILE]
+    (or python -m benchmarks.paired_segments with the same options)
 
 `run.py bench` and `run.py bench evolve` compare runs seconds to minutes apart, and on a shared VM
 the same physics costs up to twice as much from one second to the next, so their ratios move by
@@ -78,7 +79,7 @@ def measure(
     if genomes_from:
         genomes, obs_norm = evolved_population(genomes_from, task)
         if len(genomes) != population:
-            raise ValueError(f"{genomes_from} holds a population of {len(genomes)}, not --population {population}")
+            raise ValueError(f"its population has {len(genomes)} individuals, not --population {population}")
     else:
         obs_norm, _ = priming_norm(task, steps, seed)
         genomes = None

@@ -205,5 +205,48 @@ def bench_evolve(task: str, population: int, steps: int, generations: int, threa
     _write_json(json_path, report)
 
 
+@bench.command("paired")
+@click.option("--task", default="HalfCheetah-v5", show_default=True, help="Task id.")
+@int_option("--population", 512, "Population size P (simulations: one repeat each).", minimum=2)
+@int_option("--steps", 1000, "Steps per rollout.")
+@int_option("--segment", 20, "Control steps per segment: the engine and its replay alternate this often.")
+@int_option("--rollouts", 2, "Segmented rollouts measured.")
+@int_option("--threads", 2, "Lanes of the engine and threads of the replay.")
+@click.option("--seed", type=int, default=0, show_default=True, help="The benchmark's seed.")
+@click.option(
+    "--genomes-from",
+    type=click.Path(exists=True, file_okay=False),
+    default=None,
+    help="A run folder (condition E of --task, --population individuals): evaluate its latest population "
+    "with its observation statistics instead of U(-1, 1) genomes.",
+)
+@click.option(
+    "--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON."
+)
+def bench_paired(
+    task: str, population: int, steps: int, segment: int, rollouts: int, threads: int, seed: int, genomes_from, json_path
+) -> None:
+    """The engine and its own replayed physics (a*) alternating every --segment steps in one rollout.
+
+    Process CPU and wall time per env-step of each engine segment over its replay's, with the
+    in-lane physics apart from the lanes' other work, medians and distribution-free intervals over
+    the pairs: the paired ratios a drifting machine barely moves; see benchmarks/paired_segments.py.
+    """
+    from benchmarks import paired_segments
+
+    _check_task(task)
+    try:
+        report = paired_segments.measure(
+            task, population, threads, steps, segment, rollouts, seed, genomes_from,
+            progress=lambda line: click.echo(line, err=True),
+        )  # fmt: skip
+    except Exception as error:  # a folder that is no run of --task, or of another size: one line
+        if genomes_from is None:
+            raise
+        fail(f"--genomes-from {genomes_from}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
+    click.echo(paired_segments.format_report(report))
+    _write_json(json_path, report)
+
+
 def register(cli: click.Group) -> None:
     cli.add_command(bench)

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from tests.helpers import ROOT
+from tests.helpers import ROOT, run_cli
 
 
 @pytest.mark.slow
@@ -283,18 +283,15 @@ def test_paired_segments_pair_the_same_steps_of_the_same_simulations(tmp_path, c
         assert interval["n"] == 10 and interval["low"] <= report["median"][key] <= interval["high"], key
     assert report["setup_cpu_us_per_simulation"] > 0
     path = tmp_path / "paired.json"
-    paired_segments.main(
-        ["--task", "Swimmer-v5", "--population", "4", "--steps", "10", "--segment", "5", "--rollouts", "1",
-         "--json", str(path)]
+    out = run_cli(
+        "bench", "paired", "--task", "Swimmer-v5", "--population", "4", "--steps", "10", "--segment", "5",
+        "--rollouts", "1", "--json", str(path),
     )  # fmt: skip
-    out = capsys.readouterr().out
-    assert "process CPU per env-step, engine over replay" in out and "(2 pairs)" in out
+    assert out.returncode == 0, out.stderr
+    assert "process CPU per env-step, engine over replay" in out.stdout and "(2 pairs)" in out.stdout
     assert len(json.loads(path.read_text())["pairs"]) == 2
-    bad = subprocess.run(
-        [sys.executable, "-m", "benchmarks.paired_segments", "--segment", "0"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert bad.returncode == 2 and "--segment must be at least 1" in bad.stderr and "Traceback" not in bad.stderr
+    paired_segments.main(["--task", "Swimmer-v5", "--population", "4", "--steps", "4", "--segment", "4", "--rollouts", "1"])
+    assert "(1 pairs)" in capsys.readouterr().out
+    not_a_run = run_cli("bench", "paired", "--genomes-from", str(tmp_path), "--population", "4", "--steps", "4")
+    assert not_a_run.returncode == 2 and not_a_run.stderr.startswith(f"error: --genomes-from {tmp_path}: ")
+    assert "Traceback" not in not_a_run.stderr
