@@ -39,26 +39,32 @@ from .throughput.ways import Replay, engine_config, quiet_native_output, record_
 GENERATION = 1
 
 
-def _clock_physics(evaluator) -> tuple[dict, list]:
-    """Thread CPU seconds in each lane's MuJoCo step (the pool's sims.step), summed over lanes;
-    returns (clock, undo)."""
-    clock = {"physics": 0.0}
+def _clock_lanes(evaluator) -> tuple[dict, list]:
+    """Thread CPU seconds, summed over the lanes, in MuJoCo's step (the pool's sims.step), in the
+    whole of `Pool.step` and in the policy's step; returns (clock, undo)."""
+    clock = {"physics": 0.0, "pool": 0.0, "kernel": 0.0}
     lock = threading.Lock()
     undo = []
-    for lane in evaluator.lanes:
-        step = lane.pool.sims.step
 
-        def timed(*args, _step=step, **kwargs):
+    def timed(owner, name: str, key: str) -> None:
+        method = getattr(owner, name)
+
+        def timed_call(*args, **kwargs):
             start = time.thread_time()
             try:
-                return _step(*args, **kwargs)
+                return method(*args, **kwargs)
             finally:
                 spent = time.thread_time() - start
                 with lock:
-                    clock["physics"] += spent
+                    clock[key] += spent
 
-        lane.pool.sims.step = timed  # an instance attribute over the method, removed by undo
-        undo.append(lane.pool.sims)
+        setattr(owner, name, timed_call)  # an instance attribute over the method, removed by undo
+        undo.append((owner, name))
+
+    for lane in evaluator.lanes:
+        timed(lane.pool.sims, "step", "physics")
+        timed(lane.pool, "step", "pool")
+        timed(lane.policy, "step", "kernel")
     return clock, undo
 
 
@@ -118,6 +124,9 @@ def measure(
         "b_over_a_same",
         "physics_in_lanes_over_replay",
         "lanes_rest_over_replay",
+        "pool_over_replay",
+        "kernel_over_replay",
+        "rest_over_replay",
         "engine_busy",
         "replay_busy",
     )
@@ -144,8 +153,8 @@ def measure(
 def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs, starts):
     """One segmented rollout of the engine interleaved with the replay's same segments; appends a
     dict per segment to `pairs` and the rollout start's process CPU seconds to `starts`."""
-    clock, undo = _clock_physics(evaluator)
-    marks = {"cpu": time.process_time(), "wall": time.perf_counter(), "physics": 0.0, "steps": 0}
+    clock, undo = _clock_lanes(evaluator)
+    marks = {"cpu": time.process_time(), "wall": time.perf_counter(), "clock": dict(clock), "steps": 0}
     replayed: dict[int, tuple] = {}  # segment -> (env-steps, process CPU, wall)
 
     def replay_segment(k: int) -> None:
@@ -156,11 +165,16 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
         env_steps, wall = replay.run_steps(first, min(first + segment, steps))
         replayed[k] = (env_steps, time.process_time() - cpu, wall)
 
-    def pair(k: int, cpu: float, wall: float, physics: float, taken: int) -> None:
+    def pair(k: int, cpu: float, wall: float, spent: dict, taken: int) -> None:
         env_steps, replay_cpu, replay_wall = replayed.pop(k)
         if not (taken and env_steps):
             return
         per_engine, per_replay = cpu / taken, replay_cpu / env_steps
+        physics = spent["physics"]
+
+        def share(seconds: float) -> float:  # per env-step, over the replay's CPU per env-step
+            return seconds / taken / per_replay
+
         pairs.append(
             dict(
                 segment=k,
@@ -175,14 +189,20 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
                 engine_busy=cpu / (evaluator.threads * wall),
                 replay_busy=replay_cpu / (replay.split.threads * replay_wall),
                 physics_in_lanes_over_replay=(physics / taken) / per_replay - 1.0,
-                lanes_rest_over_replay=(cpu - physics) / taken / per_replay,
+                lanes_rest_over_replay=share(cpu - physics),
+                # the lanes' other work in parts: Pool.step less the physics (observations, rewards,
+                # flags), the policy kernel, and the rest (normalization, statistics, the loop, and
+                # whatever ran outside the lanes)
+                pool_over_replay=share(spent["pool"] - physics),
+                kernel_over_replay=share(spent["kernel"]),
+                rest_over_replay=share(cpu - spent["pool"] - spent["kernel"]),
             )
         )
 
     def between(done: int) -> None:
         """After the lanes' start (done 0) and after each engine segment: E0 R0 R1 E1 E2 R2 R3 E3 ..."""
         cpu, wall = time.process_time() - marks["cpu"], time.perf_counter() - marks["wall"]
-        physics = clock["physics"] - marks["physics"]
+        spent = {key: clock[key] - marks["clock"][key] for key in clock}
         taken = sum(lane.env_steps for lane in evaluator.lanes) - marks["steps"]
         if done == 0:  # the lanes' starts: timed, not paired; the replay back to the same states
             starts.append(cpu)
@@ -191,21 +211,21 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
             k = (done - 1) // segment
             if k % 2 == 0:
                 replay_segment(k)  # after its engine segment
-            pair(k, cpu, wall, physics, taken)
+            pair(k, cpu, wall, spent, taken)
             if k % 2 == 0:
                 replay_segment(k + 1)  # before its engine segment
         marks.update(
             cpu=time.process_time(),
             wall=time.perf_counter(),
-            physics=clock["physics"],
+            clock=dict(clock),
             steps=sum(lane.env_steps for lane in evaluator.lanes),
         )
 
     try:
         return evaluator.simulate_in_segments(genomes, GENERATION, obs_norm, segment, between)
     finally:
-        for sims in undo:
-            del sims.step
+        for owner, name in undo:
+            delattr(owner, name)
 
 
 def format_report(report: dict) -> str:
@@ -225,7 +245,10 @@ def format_report(report: dict) -> str:
         f"{100 * intervals['physics_in_lanes_over_replay']['high']:+.1f} %), "
         f"the lanes' other work and the threads outside them: {100 * median['lanes_rest_over_replay']:+.1f} % "
         f"({100 * intervals['lanes_rest_over_replay']['low']:+.1f} to "
-        f"{100 * intervals['lanes_rest_over_replay']['high']:+.1f} %)",
+        f"{100 * intervals['lanes_rest_over_replay']['high']:+.1f} %): the rest of Pool.step (observations, "
+        f"rewards, flags) {100 * median['pool_over_replay']:.1f} %, the policy kernel "
+        f"{100 * median['kernel_over_replay']:.1f} %, the rest (normalization, statistics, the loop, other "
+        f"threads) {100 * median['rest_over_replay']:.1f} %",
         f"  env-steps/s, engine over replay (b/a*): median {median['b_over_a_same']:.3f} "
         f"(interval {interval_text(intervals['b_over_a_same'])}); the threads busy {100 * median['engine_busy']:.1f} % "
         f"of the engine's segments' wall time, {100 * median['replay_busy']:.1f} % of the replay's",
