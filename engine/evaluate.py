@@ -342,7 +342,7 @@ class Evaluator:
         done, steps = 0, self.config.task.steps
         while done < steps:
             count = min(every, steps - done)
-            finished = self._in_lanes(lambda lane, _: lane.advance(count), lane_args)
+            finished = self._in_lanes(lambda lane, _, count=count: lane.advance(count), lane_args)
             done += count
             between(done)
             if all(finished):

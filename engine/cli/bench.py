@@ -224,7 +224,15 @@ def bench_evolve(task: str, population: int, steps: int, generations: int, threa
     "--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON."
 )
 def bench_paired(
-    task: str, population: int, steps: int, segment: int, rollouts: int, threads: int, seed: int, genomes_from, json_path
+    task: str,
+    population: int,
+    steps: int,
+    segment: int,
+    rollouts: int,
+    threads: int,
+    seed: int,
+    genomes_from: str | None,
+    json_path: str | None,
 ) -> None:
     """The engine and its own replayed physics (a*) alternating every --segment steps in one rollout.
 

@@ -294,7 +294,9 @@ def test_paired_segments_pair_the_same_steps_of_the_same_simulations(tmp_path, c
     assert out.returncode == 0, out.stderr
     assert "process CPU per env-step, engine over replay" in out.stdout and "(2 pairs)" in out.stdout
     assert len(json.loads(path.read_text())["pairs"]) == 2
-    paired_segments.main(["--task", "Swimmer-v5", "--population", "4", "--steps", "4", "--segment", "4", "--rollouts", "1"])
+    paired_segments.main(
+        ["--task", "Swimmer-v5", "--population", "4", "--steps", "4", "--segment", "4", "--rollouts", "1"]
+    )  # fmt: skip
     assert "(1 pairs)" in capsys.readouterr().out
     not_a_run = run_cli("bench", "paired", "--genomes-from", str(tmp_path), "--population", "4", "--steps", "4")
     assert not_a_run.returncode == 2 and not_a_run.stderr.startswith(f"error: --genomes-from {tmp_path}: ")
