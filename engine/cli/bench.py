@@ -40,6 +40,17 @@ def _write_json(json_path: str | None, data) -> None:
         fail(f"cannot write --json {json_path}: {error}")
 
 
+def _measured(genomes_from: str | None, measure):
+    """measure()'s report; where --genomes-from names a folder that is no run of --task (or holds no
+    checkpoint, or a population of another size), one line instead of a traceback."""
+    try:
+        return measure()
+    except Exception as error:
+        if genomes_from is None:
+            raise
+        fail(f"--genomes-from {genomes_from}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
+
+
 def _throughput_options(command):
     """The options of the full benchmark, shared by `bench` itself and `bench throughput`."""
     from benchmarks import throughput as tp
@@ -116,12 +127,7 @@ def _run_throughput(
         startup=not no_startup,
         genomes_from=genomes_from,
     )
-    try:
-        report = tp.run(settings, progress=lambda line: click.echo(line, err=True))
-    except Exception as error:  # a folder that is no run of --task, or holds no checkpoint: one line
-        if genomes_from is None:
-            raise
-        fail(f"--genomes-from {genomes_from}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
+    report = _measured(genomes_from, lambda: tp.run(settings, progress=lambda line: click.echo(line, err=True)))
     click.echo(tp.format_report(report))
     _write_json(json_path, report)
 
@@ -178,16 +184,24 @@ def bench_kernels(populations: str, steps: int, repeats: int, threads: int | Non
     _write_json(json_path, json_rows(rows))
 
 
-@bench.command("evolve")
-@click.option("--task", default="HalfCheetah-v5", show_default=True, help="Task id.")
-@int_option("--population", 512, "Population size P (simulations: one repeat each).", minimum=2)
-@int_option("--steps", 1000, "Steps per rollout.")
-@int_option("--generations", 5, "Generations of the run; the medians leave out the first.")
-@int_option("--threads", 2, "Lanes of the engine and threads of the replay.")
-@click.option("--seed", type=int, default=0, show_default=True, help="The run's seed.")
-@click.option(
+# the options of the benchmarks against the replayed physics (`bench evolve`, `bench paired`)
+_replay_task = click.option("--task", default="HalfCheetah-v5", show_default=True, help="Task id.")
+_replay_population = int_option("--population", 512, "Population size P (simulations: one repeat each).", minimum=2)
+_replay_steps = int_option("--steps", 1000, "Steps per rollout.")
+_replay_threads = int_option("--threads", 2, "Lanes of the engine and threads of the replay.")
+_json_report = click.option(
     "--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON."
 )
+
+
+@bench.command("evolve")
+@_replay_task
+@_replay_population
+@_replay_steps
+@int_option("--generations", 5, "Generations of the run; the medians leave out the first.")
+@_replay_threads
+@click.option("--seed", type=int, default=0, show_default=True, help="The run's seed.")
+@_json_report
 def bench_evolve(task: str, population: int, steps: int, generations: int, threads: int, seed: int, json_path) -> None:
     """A real `evolve` (condition E, one repeat) against its own replayed physics, per generation.
 
@@ -206,12 +220,12 @@ def bench_evolve(task: str, population: int, steps: int, generations: int, threa
 
 
 @bench.command("paired")
-@click.option("--task", default="HalfCheetah-v5", show_default=True, help="Task id.")
-@int_option("--population", 512, "Population size P (simulations: one repeat each).", minimum=2)
-@int_option("--steps", 1000, "Steps per rollout.")
+@_replay_task
+@_replay_population
+@_replay_steps
 @int_option("--segment", 20, "Control steps per segment: the engine and its replay alternate this often.")
 @int_option("--rollouts", 2, "Segmented rollouts measured.")
-@int_option("--threads", 2, "Lanes of the engine and threads of the replay.")
+@_replay_threads
 @click.option("--seed", type=int, default=0, show_default=True, help="The benchmark's seed.")
 @click.option(
     "--genomes-from",
@@ -220,9 +234,7 @@ def bench_evolve(task: str, population: int, steps: int, generations: int, threa
     help="A run folder (condition E of --task, --population individuals): evaluate its latest population "
     "with its observation statistics instead of U(-1, 1) genomes.",
 )
-@click.option(
-    "--json", "json_path", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON."
-)
+@_json_report
 def bench_paired(
     task: str,
     population: int,
@@ -243,15 +255,13 @@ def bench_paired(
     from benchmarks import paired_segments
 
     _check_task(task)
-    try:
-        report = paired_segments.measure(
+    report = _measured(
+        genomes_from,
+        lambda: paired_segments.measure(
             task, population, threads, steps, segment, rollouts, seed, genomes_from,
             progress=lambda line: click.echo(line, err=True),
-        )  # fmt: skip
-    except Exception as error:  # a folder that is no run of --task, or of another size: one line
-        if genomes_from is None:
-            raise
-        fail(f"--genomes-from {genomes_from}: {str(error).splitlines()[0] if str(error) else type(error).__name__}")
+        ),
+    )  # fmt: skip
     click.echo(paired_segments.format_report(report))
     _write_json(json_path, report)
 
