@@ -96,10 +96,14 @@ def measure(
         if genomes is None:
             rng = np.random.default_rng([seed, population, 0xB])
             genomes = rng.uniform(-1.0, 1.0, (population, evaluator.genome_size))
-        plain = evaluator.simulate(genomes, GENERATION, obs_norm)
-        seeds, recorded, _ = record_evaluation(
-            evaluator, lambda: evaluator.evaluate(genomes, GENERATION, obs_norm).env_steps, seed, GENERATION
-        )
+        evaluations = []  # the recorded one: what every segmented rollout must give again
+
+        def evaluate() -> int:
+            evaluations.append(evaluator.simulate(genomes, GENERATION, obs_norm))
+            return evaluations[-1].env_steps
+
+        seeds, recorded, _ = record_evaluation(evaluator, evaluate, seed, GENERATION)
+        plain = evaluations[0]
         with quiet_native_output():
             replay = Replay(task, population, threads, seeds, recorded, config.task.kwargs)
         pairs: list[dict] = []
@@ -159,7 +163,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
 
     def replay_segment(k: int) -> None:
         first = k * segment
-        if first >= steps or k in replayed:
+        if first >= steps:
             return
         cpu = time.process_time()
         env_steps, wall = replay.run_steps(first, min(first + segment, steps))
@@ -228,6 +232,11 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
             delattr(owner, name)
 
 
+def _shares(interval: dict) -> str:
+    """An interval of shares of the replay's CPU as "+lo to +hi %"."""
+    return f"{100 * interval['low']:+.1f} to {100 * interval['high']:+.1f} %"
+
+
 def format_report(report: dict) -> str:
     median, intervals, totals = report["median"], report["intervals"], report["totals"]
     basis = interval_basis(intervals["cpu_ratio"])
@@ -241,11 +250,9 @@ def format_report(report: dict) -> str:
         f"(interval {interval_text(intervals['cpu_ratio'])}; {basis}); summed over the pairs "
         f"{totals['engine_cpu_us']:.2f} against {totals['replay_cpu_us']:.2f} us",
         f"  of which the in-lane physics over the replay's: {100 * median['physics_in_lanes_over_replay']:+.1f} % "
-        f"({100 * intervals['physics_in_lanes_over_replay']['low']:+.1f} to "
-        f"{100 * intervals['physics_in_lanes_over_replay']['high']:+.1f} %), "
+        f"({_shares(intervals['physics_in_lanes_over_replay'])}), "
         f"the lanes' other work and the threads outside them: {100 * median['lanes_rest_over_replay']:+.1f} % "
-        f"({100 * intervals['lanes_rest_over_replay']['low']:+.1f} to "
-        f"{100 * intervals['lanes_rest_over_replay']['high']:+.1f} %): the rest of Pool.step (observations, "
+        f"({_shares(intervals['lanes_rest_over_replay'])}): the rest of Pool.step (observations, "
         f"rewards, flags) {100 * median['pool_over_replay']:.1f} %, the policy kernel "
         f"{100 * median['kernel_over_replay']:.1f} %, the rest (normalization, statistics, the loop, other "
         f"threads) {100 * median['rest_over_replay']:.1f} %",
