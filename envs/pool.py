@@ -207,18 +207,25 @@ class Pool:
 
     def _step(self, actions, ids, obs, reward, terminated) -> None:
         task, sims = self.task, self.sims
+        keeps_info = self.keeps_info
         before = task.before_step(Frame(sims, ids))
-        time_before = sims.time.copy() if ids is None else sims.time[ids]
-        warnings_before = sims.warning_snapshot()
+        if keeps_info:  # the flags are info's alone: a pool without it reads no clock nor counters
+            time_before = sims.time.copy() if ids is None else sims.time[ids]
+            warnings_before = sims.warning_snapshot()
         failed = task.apply_actions(sims, actions, ids)
         frame = Frame(sims, ids)
         task._get_obs(frame, obs)
         step_reward, step_terminated, extras = task._get_reward(frame, before, actions)
         reward[...] = step_reward
         terminated[...] = step_terminated
+        sel = self._all if ids is None else ids
+        if len(failed):
+            self._flags["physics_error"][failed] = True
+            terminated[np.searchsorted(sel, failed)] = True
+        if not keeps_info:
+            return
         # MuJoCo resets a diverging simulation's data (mj_checkPos/Vel/Acc), so its clock restarts;
         # its warning counters rise too, but only the first time (they stay at 1 until a reset)
-        sel = self._all if ids is None else ids
         rose = sims.warnings_rose(warnings_before)
         # into the flags themselves when every simulation stepped (time_before is a copy, reusable)
         unstable = self._flags["physics_warning"] if ids is None else np.empty(len(ids), bool)
@@ -227,11 +234,6 @@ class Pool:
             unstable |= rose[sel]
         if ids is not None:
             self._flags["physics_warning"][ids] = unstable
-        if len(failed):
-            self._flags["physics_error"][failed] = True
-            terminated[np.searchsorted(sel, failed)] = True
-        if not self.keeps_info:
-            return
         for key, value in extras.items():
             buf = self._extras.get(key)
             if buf is None:
