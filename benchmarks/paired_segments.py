@@ -68,6 +68,25 @@ def _clock_lanes(evaluator) -> tuple[dict, list]:
     return clock, undo
 
 
+def _span_lanes(evaluator, undo: list) -> list[list[float]]:
+    """Per lane, [start, end] (perf_counter seconds) of its last `advance`: when its thread began
+    and stopped working on a segment. Appends its removal to `undo`."""
+    spans = [[0.0, 0.0] for _ in evaluator.lanes]
+    for lane, span in zip(evaluator.lanes, spans):
+        method = lane.advance
+
+        def spanned(*args, _method=method, _span=span, **kwargs):
+            _span[0] = time.perf_counter()
+            try:
+                return _method(*args, **kwargs)
+            finally:
+                _span[1] = time.perf_counter()
+
+        lane.advance = spanned
+        undo.append((lane, "advance"))
+    return spans
+
+
 def measure(
     task: str,
     population: int,
@@ -132,6 +151,7 @@ def measure(
         "kernel_over_replay",
         "rest_over_replay",
         "engine_busy",
+        "engine_outside_lanes",
         "replay_busy",
     )
     return dict(
@@ -158,6 +178,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
     """One segmented rollout of the engine interleaved with the replay's same segments; appends a
     dict per segment to `pairs` and the rollout start's process CPU seconds to `starts`."""
     clock, undo = _clock_lanes(evaluator)
+    spans = _span_lanes(evaluator, undo)
     marks = {"cpu": time.process_time(), "wall": time.perf_counter(), "clock": dict(clock), "steps": 0}
     replayed: dict[int, tuple] = {}  # segment -> (env-steps, process CPU, wall)
 
@@ -169,7 +190,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
         env_steps, wall = replay.run_steps(first, min(first + segment, steps))
         replayed[k] = (env_steps, time.process_time() - cpu, wall)
 
-    def pair(k: int, cpu: float, wall: float, spent: dict, taken: int) -> None:
+    def pair(k: int, cpu: float, wall: float, spent: dict, taken: int, outside: float) -> None:
         env_steps, replay_cpu, replay_wall = replayed.pop(k)
         if not (taken and env_steps):
             return
@@ -192,6 +213,11 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
                 # the CPU (a lane waiting for the GIL or for the other lane at the segment's end)
                 engine_busy=cpu / (evaluator.threads * wall),
                 replay_busy=replay_cpu / (replay.split.threads * replay_wall),
+                # of the threads' wall time, what each lane's thread spent before its segment began
+                # and after it ended (waking up, then the other lane's tail: the segment's barrier,
+                # which a plain evaluation meets once per rollout); the rest of the idle time falls
+                # inside the lanes' segments (waiting for the GIL)
+                engine_outside_lanes=outside / (evaluator.threads * wall),
                 physics_in_lanes_over_replay=(physics / taken) / per_replay - 1.0,
                 lanes_rest_over_replay=share(cpu - physics),
                 # the lanes' other work in parts: Pool.step less the physics (observations, rewards,
@@ -205,7 +231,11 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
 
     def between(done: int) -> None:
         """After the lanes' start (done 0) and after each engine segment: E0 R0 R1 E1 E2 R2 R3 E3 ..."""
-        cpu, wall = time.process_time() - marks["cpu"], time.perf_counter() - marks["wall"]
+        now = time.perf_counter()
+        cpu, wall = time.process_time() - marks["cpu"], now - marks["wall"]
+        # each lane's thread outside its segment: from the engine segment's start to the lane's, and
+        # from the lane's end to the segment's (the last lane's end, and the futures collected)
+        outside = sum((start - marks["wall"]) + (now - end) for start, end in spans)
         spent = {key: clock[key] - marks["clock"][key] for key in clock}
         taken = sum(lane.env_steps for lane in evaluator.lanes) - marks["steps"]
         if done == 0:  # the lanes' starts: timed, not paired; the replay back to the same states
@@ -215,7 +245,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
             k = (done - 1) // segment
             if k % 2 == 0:
                 replay_segment(k)  # after its engine segment
-            pair(k, cpu, wall, spent, taken)
+            pair(k, cpu, wall, spent, taken, outside)
             if k % 2 == 0:
                 replay_segment(k + 1)  # before its engine segment
         marks.update(
@@ -258,7 +288,10 @@ def format_report(report: dict) -> str:
         f"threads) {100 * median['rest_over_replay']:.1f} %",
         f"  env-steps/s, engine over replay (b/a*): median {median['b_over_a_same']:.3f} "
         f"(interval {interval_text(intervals['b_over_a_same'])}); the threads busy {100 * median['engine_busy']:.1f} % "
-        f"of the engine's segments' wall time, {100 * median['replay_busy']:.1f} % of the replay's",
+        f"of the engine's segments' wall time, {100 * median['replay_busy']:.1f} % of the replay's; the "
+        f"engine's threads outside their lanes' segments (waking up, waiting for the other lane at the "
+        f"segment's end) {100 * median['engine_outside_lanes']:.1f} % of it, the rest of its idle time "
+        "inside them (waiting for the GIL)",
         f"  the rollouts' starts (resets, genomes, W0; not paired): {report['setup_cpu_us_per_simulation']:.1f} us "
         "of process CPU per simulation",
     ]

@@ -279,6 +279,8 @@ def test_paired_segments_pair_the_same_steps_of_the_same_simulations(tmp_path, c
     assert all(p["cpu_ratio"] > 0 and p["b_over_a_same"] > 0 and p["lanes_rest_over_replay"] > 0 for p in pairs)
     assert all(p["physics_in_lanes_over_replay"] > -1 for p in pairs)
     assert all(0 < p["engine_busy"] < 1.5 and 0 < p["replay_busy"] < 1.5 for p in pairs)
+    # each lane's segment lies inside the engine's segment: this segment's, not a stale one
+    assert all(0 <= p["engine_outside_lanes"] < 1 for p in pairs)
     for p in pairs:  # the other work's parts: positive, adding up to it
         assert p["pool_over_replay"] > 0 and p["kernel_over_replay"] > 0, p
         parts = p["pool_over_replay"] + p["kernel_over_replay"] + p["rest_over_replay"]
