@@ -5,7 +5,7 @@ environment's reset noise and the initial weights) derives from (run seed, gener
 index, repeat), never from which worker or shard evaluates it, so a population split across
 machines gives the same numbers.
 
-How it is fast (see README "Throughput"): the simulations are split into one *lane* per thread,
+How it is fast (README "Throughput", docs/throughput.md): the simulations are split into one *lane* per thread,
 each lane a contiguous block of simulations with its own env pool (one single-threaded
 `mujoco.batch.Batch`) and its own policy object. Each lane runs the whole rollout loop (the
 `engine.rollout.Rollout` step that deployments use too) in its own Python thread (the caller's
@@ -49,7 +49,7 @@ def rollout_seeds(
     ``SeedSequence([run_seed, stream, (generation + 1,) individual, repeat]).generate_state(1)[0]``.
 
     One SeedSequence per rollout costs ~13 ms per generation for P = 512 and ~0.18 s for P = 8192
-    (both streams), about 0.1 % of a 1000-step generation (README, "Throughput").
+    (both streams), about 0.1 % of a 1000-step generation (`python -m benchmarks.seed_cost`).
     """
     head = [run_seed, stream] + ([] if generation is None else [generation + 1])
     return np.array(
