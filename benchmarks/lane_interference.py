@@ -3,8 +3,9 @@
     python -m benchmarks.lane_interference [--task han/Go1Walk-v0] [--sims 256] [--steps 200]
                                            [--rounds 5] [--work-us 1000]
 
-The engine's lanes each step their own single-threaded `mujoco.batch.Batch` (their own compiled
-model), while the replay floor steps one batch with a thread per core. Both start from the same
+The engine's lanes each step their own `mujoco.batch.Batch` (their own compiled model; single-
+threaded until `engine.evaluate.PHYSICS_THREADS`, as here), while the replay floor steps one batch
+with a thread per core. Both start from the same
 states and apply the same random actions here, with nothing else running, so any difference in
 their CPU per env-step is the split's own. Then lane A steps physics only while lane B, after each
 of its physics steps, does `--work-us` of thread CPU of another kind: a Python loop (the

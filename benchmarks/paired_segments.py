@@ -12,8 +12,10 @@ after each segment while the (a*) floor (`run.py bench`'s replay: the same reset
 engine's own recorded actions, physics alone, chunks from a queue) steps the same steps of the same
 simulations, in the order E0 R0 R1 E1 E2 R2 R3 E3 ... so that a steady drift cancels over pairs.
 Each pair gives the process CPU (all threads) per env-step of the engine's segment over the
-replay's, the same for wall time, and, from the lanes' clocks around MuJoCo's step, how much of the
-engine's CPU was its physics: the in-lane physics over the replay's, and the lanes' other work.
+replay's, the same for wall time, and, from the lanes' threads' clocks around their work and around
+MuJoCo's step, the lanes' other work (their threads' CPU outside MuJoCo's step) and the physics (the
+rest of the process's CPU: the lanes' share of MuJoCo's step and their batches' helper threads)
+over the replay's.
 The rollouts' starts (resets, genomes, W0) are timed apart, not paired.
 
 The segmented rollout gives bit-identical returns to a plain evaluation (checked every rollout),
@@ -42,7 +44,7 @@ GENERATION = 1
 def _clock_lanes(evaluator) -> tuple[dict, list]:
     """Thread CPU seconds, summed over the lanes, in MuJoCo's step (the pool's sims.step), in the
     whole of `Pool.step` and in the policy's step; returns (clock, undo)."""
-    clock = {"physics": 0.0, "pool": 0.0, "kernel": 0.0}
+    clock = {"physics": 0.0, "pool": 0.0, "kernel": 0.0, "lanes": 0.0}
     lock = threading.Lock()
     undo = []
 
@@ -68,19 +70,23 @@ def _clock_lanes(evaluator) -> tuple[dict, list]:
     return clock, undo
 
 
-def _span_lanes(evaluator, undo: list) -> list[list[float]]:
+def _span_lanes(evaluator, undo: list, clock: dict) -> list[list[float]]:
     """Per lane, [start, end] (perf_counter seconds) of its last `advance`: when its thread began
-    and stopped working on a segment. Appends its removal to `undo`."""
+    and stopped working on a segment; its thread's CPU in it is added to clock["lanes"]. Appends
+    its removal to `undo`."""
     spans = [[0.0, 0.0] for _ in evaluator.lanes]
+    lock = threading.Lock()
     for lane, span in zip(evaluator.lanes, spans):
         method = lane.advance
 
         def spanned(*args, _method=method, _span=span, **kwargs):
-            _span[0] = time.perf_counter()
+            _span[0], cpu = time.perf_counter(), time.thread_time()
             try:
                 return _method(*args, **kwargs)
             finally:
                 _span[1] = time.perf_counter()
+                with lock:
+                    clock["lanes"] += time.thread_time() - cpu
 
         lane.advance = spanned
         undo.append((lane, "advance"))
@@ -178,7 +184,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
     """One segmented rollout of the engine interleaved with the replay's same segments; appends a
     dict per segment to `pairs` and the rollout start's process CPU seconds to `starts`."""
     clock, undo = _clock_lanes(evaluator)
-    spans = _span_lanes(evaluator, undo)
+    spans = _span_lanes(evaluator, undo, clock)
     marks = {"cpu": time.process_time(), "wall": time.perf_counter(), "clock": dict(clock), "steps": 0}
     replayed: dict[int, tuple] = {}  # segment -> (env-steps, process CPU, wall)
 
@@ -195,7 +201,11 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
         if not (taken and env_steps):
             return
         per_engine, per_replay = cpu / taken, replay_cpu / env_steps
-        physics = spent["physics"]
+        # the lanes' threads' work outside MuJoCo's step; everything else the process spent in the
+        # segment is physics: the lanes' own share of MuJoCo's step, their batches' helper threads
+        # (engine.evaluate.PHYSICS_THREADS), and the few us of starting and collecting the lanes
+        other = spent["lanes"] - spent["physics"]
+        physics = cpu - other
 
         def share(seconds: float) -> float:  # per env-step, over the replay's CPU per env-step
             return seconds / taken / per_replay
@@ -219,13 +229,12 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
                 # inside the lanes' segments (waiting for the GIL)
                 engine_outside_lanes=outside / (evaluator.threads * wall),
                 physics_in_lanes_over_replay=(physics / taken) / per_replay - 1.0,
-                lanes_rest_over_replay=share(cpu - physics),
-                # the lanes' other work in parts: Pool.step less the physics (observations, rewards,
-                # flags), the policy kernel, and the rest (normalization, statistics, the loop, and
-                # whatever ran outside the lanes)
-                pool_over_replay=share(spent["pool"] - physics),
+                lanes_rest_over_replay=share(other),
+                # the lanes' other work in parts: Pool.step less MuJoCo's step (observations,
+                # rewards), the policy kernel, and the rest (normalization, statistics, the loop)
+                pool_over_replay=share(spent["pool"] - spent["physics"]),
                 kernel_over_replay=share(spent["kernel"]),
-                rest_over_replay=share(cpu - spent["pool"] - spent["kernel"]),
+                rest_over_replay=share(spent["lanes"] - spent["pool"] - spent["kernel"]),
             )
         )
 
@@ -279,13 +288,14 @@ def format_report(report: dict) -> str:
         f"  process CPU per env-step, engine over replay: median {median['cpu_ratio']:.3f} "
         f"(interval {interval_text(intervals['cpu_ratio'])}; {basis}); summed over the pairs "
         f"{totals['engine_cpu_us']:.2f} against {totals['replay_cpu_us']:.2f} us",
-        f"  of which the in-lane physics over the replay's: {100 * median['physics_in_lanes_over_replay']:+.1f} % "
+        f"  of which the physics (the lanes' threads in MuJoCo's step, their batches' helper threads) over the "
+        f"replay's: {100 * median['physics_in_lanes_over_replay']:+.1f} % "
         f"({_shares(intervals['physics_in_lanes_over_replay'])}), "
-        f"the lanes' other work and the threads outside them: {100 * median['lanes_rest_over_replay']:+.1f} % "
+        f"the lanes' other work: {100 * median['lanes_rest_over_replay']:+.1f} % "
         f"({_shares(intervals['lanes_rest_over_replay'])}): the rest of Pool.step (observations, "
-        f"rewards, flags) {100 * median['pool_over_replay']:.1f} %, the policy kernel "
-        f"{100 * median['kernel_over_replay']:.1f} %, the rest (normalization, statistics, the loop, other "
-        f"threads) {100 * median['rest_over_replay']:.1f} %",
+        f"rewards) {100 * median['pool_over_replay']:.1f} %, the policy kernel "
+        f"{100 * median['kernel_over_replay']:.1f} %, the rest (normalization, statistics, the loop) "
+        f"{100 * median['rest_over_replay']:.1f} %",
         f"  env-steps/s, engine over replay (b/a*): median {median['b_over_a_same']:.3f} "
         f"(interval {interval_text(intervals['b_over_a_same'])}); the threads busy {100 * median['engine_busy']:.1f} % "
         f"of the engine's segments' wall time, {100 * median['replay_busy']:.1f} % of the replay's; the "

@@ -6,13 +6,17 @@ index, repeat), never from which worker or shard evaluates it, so a population s
 machines gives the same numbers.
 
 How it is fast (README "Throughput", docs/throughput.md): the simulations are split into one *lane* per thread,
-each lane a contiguous block of simulations with its own env pool (one single-threaded
-`mujoco.batch.Batch`) and its own policy object. Each lane runs the whole rollout loop (the
-`engine.rollout.Rollout` step that deployments use too) in its own Python thread (the caller's
-thread runs lane 0). The policy kernels, the observation normalization and the bookkeeping hold
-the GIL, MuJoCo's stepping releases it, so one lane's policy work overlaps the other lanes' physics
-and every core stays busy; a lane never waits for another until the rollouts end. Per step a lane
-does a fixed handful of numpy calls on preallocated buffers (no per-step allocation of
+each lane a contiguous block of simulations with its own env pool and its own policy object. Each
+lane runs the whole rollout loop (the `engine.rollout.Rollout` step that deployments use too) in its
+own Python thread (the caller's thread runs lane 0). The policy kernels, the observation
+normalization and the bookkeeping hold the GIL, MuJoCo's stepping releases it, so one lane's policy
+work overlaps the other lanes' physics; a lane never waits for another until the rollouts end.
+With several lanes, each lane's `mujoco.batch.Batch` steps its simulations on `PHYSICS_THREADS`
+native threads, the lane's own and a helper: a core that one lane leaves idle (waiting for the GIL,
+or done with its rollout while another lane still runs) then steps another lane's physics instead
+of idling. The one-MjData-per-simulation path (a task that needs `mj_rnePostConstraint`) keeps one
+thread per lane, since its helpers would be Python threads contending for the GIL. Per step a
+lane does a fixed handful of numpy calls on preallocated buffers (no per-step allocation of
 population-sized arrays).
 
 Every number of a simulation depends only on that simulation (the batch and the kernels compute
@@ -39,6 +43,13 @@ from engine.policies import build_policy
 from engine.rollout import Rollout, StepSettings
 
 _ENV_STREAM, _WEIGHT_STREAM = 0, 1
+
+#: Native threads each lane's batch steps its physics on when there are several lanes (the lane's
+#: own and one helper): the cores stay busy while a lane waits for the GIL or after it has finished
+#: (2 threads, HalfCheetah P = 512: the threads busy 98.4-99.2 % of an evaluation's wall time,
+#: against 90-98 % with one; docs/throughput.md). Two at any lane count keeps the runnable physics
+#: threads at twice the cores.
+PHYSICS_THREADS = 2
 
 
 # -- seeds -------------------------------------------------------------------------------------
@@ -167,18 +178,18 @@ def lane_bounds(num_sims: int, threads: int) -> list[tuple[int, int]]:
 
 
 class _Lane:
-    """Simulations [start, stop): an env pool with one physics thread, and the evaluator's policy's
-    rows of them (`attach`)."""
+    """Simulations [start, stop): an env pool stepped on `physics_threads` native threads (one on
+    the one-MjData path), and the evaluator's policy's rows of them (`attach`)."""
 
-    def __init__(self, config: cfg.EvolveConfig, start: int, stop: int):
+    def __init__(self, config: cfg.EvolveConfig, start: int, stop: int, physics_threads: int = 1):
         self.start, self.stop = start, stop
         n = self.n = stop - start
         # a simulation's variant (AntMutilated's leg) is its repeat: the same whatever the lane or shard;
         # no info: returns and observations are all an evaluation reads
         repeat_of_sim = np.arange(start, stop) % config.repeats
-        self.pool = envs.make_pool(
-            config.task.id, n, threads=1, variants=repeat_of_sim, info=False, **config.task.kwargs
-        )
+        task = envs.task_class(config.task.id)(**config.task.kwargs)
+        threads = 1 if task.needs_rne_post_constraint else physics_threads
+        self.pool = envs.Pool(task, n, threads=threads, variants=repeat_of_sim, info=False)
         self.obs_dim, self.act_dim = self.pool.obs_dim, self.pool.act_dim
         self.policy = None
         self.returns = np.zeros(n)
@@ -256,10 +267,18 @@ class Evaluator:
     threads: lanes (one Python thread each, the caller's included) over which the simulations are
     split, at most one per two simulations; None: config.threads (0: all cores). Each lane has a
     pool of its own and steps its rows of the policy (`policy.rows`): one step kernel to compile
-    whatever the number of lanes.
+    whatever the number of lanes. physics_threads: native threads per lane's batch; None:
+    `PHYSICS_THREADS` with several lanes, 1 with one. The results are the same bit for bit at any
+    thread counts.
     """
 
-    def __init__(self, config: cfg.EvolveConfig, num_individuals: int, threads: int | None = None):
+    def __init__(
+        self,
+        config: cfg.EvolveConfig,
+        num_individuals: int,
+        threads: int | None = None,
+        physics_threads: int | None = None,
+    ):
         self.config = config
         self.repeats = config.repeats
         self.num_individuals = num_individuals
@@ -269,11 +288,15 @@ class Evaluator:
             kernels.init(threads=threads)
         bounds = lane_bounds(self.num_sims, threads)
         self.threads = len(bounds)
+        if physics_threads is None:
+            physics_threads = PHYSICS_THREADS if len(bounds) > 1 else 1
+        if isinstance(physics_threads, bool) or not isinstance(physics_threads, int) or physics_threads < 1:
+            raise ValueError(f"physics_threads must be a positive int or None; got {physics_threads!r}")
         self.lanes: list[_Lane] = []
         self.policy = None
         try:
             for start, stop in bounds:
-                self.lanes.append(_Lane(config, start, stop))
+                self.lanes.append(_Lane(config, start, stop, physics_threads))
             first = self.lanes[0]
             self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
             self.update_every = cfg.update_every(config.policy, first.pool.dt)

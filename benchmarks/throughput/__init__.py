@@ -4,9 +4,9 @@ For each population size P, in one process, interleaved and repeated (medians; e
 median over rounds of the ratio within a round, the engine run next to its physics floors, since a
 shared machine's speed drifts between rounds far more than between neighbouring runs):
 
-(a) physics   the same simulations (the task's env pools, their raw backend; at T threads split
-              as the engine's lanes: T single-threaded pools stepped by T threads, faster than one
-              pool with T native threads) stepped with i.i.d. random actions, nothing else.
+(a) physics   the same simulations (the task's env pools, their raw backend: chunks of a few
+              dozen simulations, one single-threaded pool each, that T threads take from a queue)
+              stepped with i.i.d. random actions, nothing else.
 (a*) same     physics alone on exactly (b)'s simulations: the engine's reset seeds and the actions
               it applied (recorded in one untimed evaluation) written to the controls and stepped,
               nothing else; bit for bit the same trajectories. Smooth policy actions make the

@@ -139,8 +139,8 @@ def format_report(report: dict) -> str:
             )
     lines.append(
         "where (b)'s CPU goes (one untimed evaluation, each lane thread's CPU time, us per env-step): "
-        "physics | rest of Pool.step (obs, reward, flags) | policy kernel | per-rollout setup (resets, "
-        "genomes, W0) | rest of the engine"
+        "physics (the lanes' and their batches' helper threads') | rest of Pool.step (obs, reward, flags) | "
+        "policy kernel | per-rollout setup (resets, genomes, W0) | rest of the engine"
     )
     for row in report["rows"]:
         if row["threads"] != row["engine_cpu_split_threads"]:
@@ -148,8 +148,9 @@ def format_report(report: dict) -> str:
         split = row["engine_cpu_split"]
         physics = split["physics"]
         parts = ("pool_obs_reward", "kernel", "setup", "engine_rest")
+        helpers = split.get("physics_helpers", 0.0)
         lines.append(
-            f"{row['P']:>6} {row['threads']:>3}  {physics:.2f} | "
+            f"{row['P']:>6} {row['threads']:>3}  {physics:.2f} (helpers {helpers:.2f}) | "
             + " | ".join(f"{split[k]:.2f} ({_share(split[k], physics)})" for k in parts)
             + f"; all but physics {_share(sum(split[k] for k in parts), physics)} of physics"
         )

@@ -15,6 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .settings import ACTION_BATCHES, CONDITION
+from .threads import split_by_thread, thread_cpu
 
 
 @contextlib.contextmanager
@@ -277,7 +278,10 @@ def record_evaluation(
     bookkeeping), summed over the lanes; and the part of the lanes' time that holds the GIL (all but
     MuJoCo's own stepping, which releases it: `mj_step` and `mj_rnePostConstraint` on the
     one-MjData-per-simulation path, the batch's step otherwise), in all and per lane as a share of
-    the lane's time. One repeat per individual (the benchmark's configs)."""
+    the lane's time. The physics includes the CPU of the threads other than the lanes' (the
+    batches' helper threads, `engine.evaluate.PHYSICS_THREADS`; /proc's counters where there are,
+    else the process's CPU less the lanes'), reported apart as `physics_helpers`; a lane's GIL share
+    counts an even part of it. One repeat per individual (the benchmark's configs)."""
     import mujoco
 
     from engine.evaluate import _ENV_STREAM, rollout_seeds
@@ -313,6 +317,7 @@ def record_evaluation(
         return timed
 
     data_path = any(isinstance(lane.pool.sims, DataSimulations) for lane in lanes)
+    lane_threads: set[int] = set()
     saved = []
     for lane, record, clock in zip(lanes, records, clocks):
         pool_step = clocked(lane.pool.step, clock, "pool")
@@ -323,6 +328,7 @@ def record_evaluation(
 
         def run(*args, _run=lane.run, _clock=clock, **kwargs):
             by_thread[threading.get_ident()] = _clock
+            lane_threads.add(threading.get_native_id())
             return _run(*args, **kwargs)
 
         saved.append(lane.run)
@@ -338,9 +344,11 @@ def record_evaluation(
     if data_path:  # looked up on the module at each call by envs.simulators
         mujoco.mj_step, mujoco.mj_rnePostConstraint = native(mj_step), native(mj_rne)
     try:
+        threads_before, cpu_start = thread_cpu(), time.process_time()
         wall_start = time.perf_counter()
         result_steps = evaluate()
         wall = time.perf_counter() - wall_start
+        total_cpu, threads_after = time.process_time() - cpu_start, thread_cpu()
     finally:
         mujoco.mj_step, mujoco.mj_rnePostConstraint = mj_step, mj_rne
         for lane, run in zip(lanes, saved):
@@ -348,23 +356,31 @@ def record_evaluation(
             del lane.pool.reset, lane.policy.reset, lane.policy.set_genomes
             lane.run = run
     per = 1e6 / max(result_steps, 1)
-    physics = sum(c["physics"] for c in clocks)
-    pool_rest = sum(c["pool"] for c in clocks) - physics
+    in_lanes = sum(c["physics"] for c in clocks)
+    pool_rest = sum(c["pool"] for c in clocks) - in_lanes
     kernel = sum(c["kernel"] for c in clocks)
     setup = sum(c["setup"] for c in clocks)
-    other = sum(c["lane"] for c in clocks) - physics - pool_rest - kernel - setup
+    other = sum(c["lane"] for c in clocks) - in_lanes - pool_rest - kernel - setup
+    # the batches' helper threads step physics for the lanes: the CPU outside the lanes' threads
+    by_threads = split_by_thread(threads_before, threads_after, total_cpu, lane_threads)
+    if by_threads is None:
+        helpers = max(0.0, total_cpu - sum(c["lane"] for c in clocks))
+    else:
+        helpers = by_threads["outside_lanes"] + by_threads["ended_threads"]
+    physics = in_lanes + helpers
     # the batch's step releases the GIL for all of sims.step but a few Python lines
-    released = [c["native"] if data_path else c["physics"] for c in clocks]
-    gil = [c["lane"] - r for c, r in zip(clocks, released)]
+    released = [(c["native"] if data_path else c["physics"]) + helpers / len(lanes) for c in clocks]
+    gil = [c["lane"] + helpers / len(lanes) - r for c, r in zip(clocks, released)]
     cpu_split = {
         "physics": physics * per,
+        "physics_helpers": helpers * per,
         "pool_obs_reward": pool_rest * per,
         "kernel": kernel * per,
         "setup": setup * per,
         "engine_rest": other * per,
         "gil_held": sum(gil) * per,
         "gil_released": sum(released) * per,
-        "gil_share_per_lane": [g / max(c["lane"], 1e-12) for g, c in zip(gil, clocks)],
+        "gil_share_per_lane": [g / max(c["lane"] + helpers / len(lanes), 1e-12) for g, c in zip(gil, clocks)],
         "lane_wall_share": [c["lane"] / max(wall, 1e-12) for c in clocks],
         "data_path": data_path,
     }

@@ -5,7 +5,7 @@ import pytest
 
 import envs
 from engine import config as cfg
-from engine.evaluate import Evaluator, _ObsAccumulator, rollout_seeds
+from engine.evaluate import PHYSICS_THREADS, Evaluator, _ObsAccumulator, rollout_seeds
 from engine.normalization import RunningNorm, batch_statistics
 from engine.policies import build_policy
 
@@ -154,20 +154,24 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
         options={"repeats": repeats, "threads": 1, "task": {"steps": steps, "episode": episode}},
     )
     n, genomes, results = 7, None, {}
-    for threads in (1, 2, 3):
-        evaluator = Evaluator(config, n, threads=threads)
+    # (lanes, native physics threads per lane): the defaults, and one and three physics threads
+    layouts = ((1, None), (2, None), (3, None), (2, 1), (3, 3))
+    for threads, physics_threads in layouts:
+        evaluator = Evaluator(config, n, threads=threads, physics_threads=physics_threads)
         if genomes is None:
             genomes = np.random.default_rng(3).uniform(-1, 1, (n, evaluator.genome_size))
         norm = RunningNorm(evaluator.obs_dim)
         norm.merge(*evaluator.evaluate(genomes, 0, norm).obs_delta)  # a non-trivial normalizer
-        results[threads] = (evaluator.evaluate(genomes, 4, norm), norm)
+        results[threads, physics_threads] = (evaluator.evaluate(genomes, 4, norm), norm)
         assert len(evaluator.lanes) == threads
+        expected = physics_threads or (PHYSICS_THREADS if threads > 1 else 1)
+        assert [lane.pool.threads for lane in evaluator.lanes] == [min(expected, lane.n) for lane in evaluator.lanes]
         # the lanes step their rows of one policy: one compiled step kernel whatever the lane count
         assert all(lane.policy._step._kernel is evaluator.policy._step._kernel for lane in evaluator.lanes)
         evaluator.close()
-    first, norm = results[1]
-    for threads in (2, 3):  # bit-identical at any thread count, observation statistics included
-        other = results[threads][0]
+    first, norm = results[1, None]
+    for layout in layouts[1:]:  # bit-identical at any thread counts, observation statistics included
+        other = results[layout][0]
         np.testing.assert_array_equal(other.returns, first.returns)
         np.testing.assert_array_equal(other.fitness, first.fitness)
         assert other.env_steps == first.env_steps and other.obs_delta[0] == first.obs_delta[0]
@@ -178,6 +182,21 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
     assert first.obs_delta[0] == state["count"] == first.env_steps
     np.testing.assert_allclose(first.obs_delta[1], state["mean"], rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(first.obs_delta[2], state["m2"], rtol=1e-11)
+
+
+def test_lanes_physics_threads_on_the_batch_but_not_on_the_one_mjdata_path():
+    """Several lanes step their batches on PHYSICS_THREADS native threads each; Ant's contact cost
+    (one MjData per simulation, Python threads) keeps one per lane; a bad count is a clear error."""
+    for task_id, per_lane in (("Hopper-v5", PHYSICS_THREADS), ("Ant-v5", 1)):
+        config = small_config(task_id=task_id)
+        for threads, expected in ((2, per_lane), (1, 1)):
+            evaluator = Evaluator(config, 4, threads=threads)
+            try:
+                assert [lane.pool.threads for lane in evaluator.lanes] == [expected] * threads, task_id
+            finally:
+                evaluator.close()
+    with pytest.raises(ValueError, match="physics_threads must be a positive int or None; got 0"):
+        Evaluator(small_config(), 4, threads=2, physics_threads=0)
 
 
 @pytest.mark.parametrize("episode,every", [("stop", 7), ("reset", 40)])
