@@ -224,9 +224,9 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
                 engine_busy=cpu / (evaluator.threads * wall),
                 replay_busy=replay_cpu / (replay.split.threads * replay_wall),
                 # of the threads' wall time, what each lane's thread spent before its segment began
-                # and after it ended (waking up, then the other lane's tail: the segment's barrier,
-                # which a plain evaluation meets once per rollout); the rest of the idle time falls
-                # inside the lanes' segments (waiting for the GIL)
+                # and after it ended (waking up, then the other lanes' tail: the segment's barrier,
+                # which a plain evaluation meets once per rollout; the batches' helper threads may
+                # fill it with the other lanes' physics)
                 engine_outside_lanes=outside / (evaluator.threads * wall),
                 physics_in_lanes_over_replay=(physics / taken) / per_replay - 1.0,
                 lanes_rest_over_replay=share(other),
@@ -299,9 +299,9 @@ def format_report(report: dict) -> str:
         f"  env-steps/s, engine over replay (b/a*): median {median['b_over_a_same']:.3f} "
         f"(interval {interval_text(intervals['b_over_a_same'])}); the threads busy {100 * median['engine_busy']:.1f} % "
         f"of the engine's segments' wall time, {100 * median['replay_busy']:.1f} % of the replay's; the "
-        f"engine's threads outside their lanes' segments (waking up, waiting for the other lane at the "
-        f"segment's end) {100 * median['engine_outside_lanes']:.1f} % of it, the rest of its idle time "
-        "inside them (waiting for the GIL)",
+        f"lanes' threads outside their segments' work (waking up, waiting for the other lanes at the "
+        f"segment's end, while their batches' helper threads may step the others' physics) "
+        f"{100 * median['engine_outside_lanes']:.1f} % of it",
         f"  the rollouts' starts (resets, genomes, W0; not paired): {report['setup_cpu_us_per_simulation']:.1f} us "
         "of process CPU per simulation",
     ]
