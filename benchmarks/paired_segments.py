@@ -13,9 +13,10 @@ engine's own recorded actions, physics alone, chunks from a queue) steps the sam
 simulations, in the order E0 R0 R1 E1 E2 R2 R3 E3 ... so that a steady drift cancels over pairs.
 Each pair gives the process CPU (all threads) per env-step of the engine's segment over the
 replay's, the same for wall time, and, from the lanes' threads' clocks around their work and around
-MuJoCo's step, the lanes' other work (their threads' CPU outside MuJoCo's step) and the physics (the
-rest of the process's CPU: the lanes' share of MuJoCo's step and their batches' helper threads)
-over the replay's.
+MuJoCo's step, the physics and the rest over the replay's: the physics is the lanes' share of
+MuJoCo's step, plus, where the lanes' batches have helper threads (`engine.evaluate.PHYSICS_THREADS`),
+all the process's CPU outside the lanes' threads; the rest is the lanes' other work (their threads'
+CPU outside MuJoCo's step), plus the other threads' CPU where there are no helpers.
 The rollouts' starts (resets, genomes, W0) are timed apart, not paired.
 
 The segmented rollout gives bit-identical returns to a plain evaluation (checked every rollout),
@@ -185,6 +186,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
     dict per segment to `pairs` and the rollout start's process CPU seconds to `starts`."""
     clock, undo = _clock_lanes(evaluator)
     spans = _span_lanes(evaluator, undo, clock)
+    helpers = any(lane.pool.threads > 1 for lane in evaluator.lanes)
     marks = {"cpu": time.process_time(), "wall": time.perf_counter(), "clock": dict(clock), "steps": 0}
     replayed: dict[int, tuple] = {}  # segment -> (env-steps, process CPU, wall)
 
@@ -201,11 +203,13 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
         if not (taken and env_steps):
             return
         per_engine, per_replay = cpu / taken, replay_cpu / env_steps
-        # the lanes' threads' work outside MuJoCo's step; everything else the process spent in the
-        # segment is physics: the lanes' own share of MuJoCo's step, their batches' helper threads
-        # (engine.evaluate.PHYSICS_THREADS), and the few us of starting and collecting the lanes
-        other = spent["lanes"] - spent["physics"]
-        physics = cpu - other
+        # where the batches have helper threads (engine.evaluate.PHYSICS_THREADS), everything the
+        # process spent in the segment beyond the lanes' threads' work outside MuJoCo's step is
+        # physics (the lanes' own share of MuJoCo's step, the helpers, and the few us of starting
+        # and collecting the lanes); else the physics is the lanes' own share and the other
+        # threads' CPU joins the rest
+        physics = cpu - (spent["lanes"] - spent["physics"]) if helpers else spent["physics"]
+        other = cpu - physics
 
         def share(seconds: float) -> float:  # per env-step, over the replay's CPU per env-step
             return seconds / taken / per_replay
@@ -234,7 +238,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
                 # rewards), the policy kernel, and the rest (normalization, statistics, the loop)
                 pool_over_replay=share(spent["pool"] - spent["physics"]),
                 kernel_over_replay=share(spent["kernel"]),
-                rest_over_replay=share(spent["lanes"] - spent["pool"] - spent["kernel"]),
+                rest_over_replay=share(other - (spent["pool"] - spent["physics"]) - spent["kernel"]),
             )
         )
 
@@ -294,7 +298,7 @@ def format_report(report: dict) -> str:
         f"the lanes' other work: {100 * median['lanes_rest_over_replay']:+.1f} % "
         f"({_shares(intervals['lanes_rest_over_replay'])}): the rest of Pool.step (observations, "
         f"rewards) {100 * median['pool_over_replay']:.1f} %, the policy kernel "
-        f"{100 * median['kernel_over_replay']:.1f} %, the rest (normalization, statistics, the loop) "
+        f"{100 * median['kernel_over_replay']:.1f} %, the rest (normalization, statistics, the loop, other threads) "
         f"{100 * median['rest_over_replay']:.1f} %",
         f"  env-steps/s, engine over replay (b/a*): median {median['b_over_a_same']:.3f} "
         f"(interval {interval_text(intervals['b_over_a_same'])}); the threads busy {100 * median['engine_busy']:.1f} % "

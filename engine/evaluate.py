@@ -11,13 +11,14 @@ lane runs the whole rollout loop (the `engine.rollout.Rollout` step that deploym
 own Python thread (the caller's thread runs lane 0). The policy kernels, the observation
 normalization and the bookkeeping hold the GIL, MuJoCo's stepping releases it, so one lane's policy
 work overlaps the other lanes' physics; a lane never waits for another until the rollouts end.
-With several lanes, each lane's `mujoco.batch.Batch` steps its simulations on `PHYSICS_THREADS`
-native threads, the lane's own and a helper: a core that one lane leaves idle (waiting for the GIL,
-or done with its rollout while another lane still runs) then steps another lane's physics instead
-of idling. The one-MjData-per-simulation path (a task that needs `mj_rnePostConstraint`) keeps one
-thread per lane, since its helpers would be Python threads contending for the GIL. Per step a
-lane does a fixed handful of numpy calls on preallocated buffers (no per-step allocation of
-population-sized arrays).
+With several lanes of at least `HELPER_MIN_SIMS` simulations, each lane's `mujoco.batch.Batch`
+steps them on `PHYSICS_THREADS` native threads, the lane's own and a helper: a core that one lane
+leaves idle (waiting for the GIL, or done with its rollout while another lane still runs) then
+steps another lane's physics. Smaller lanes keep one thread (the batch's hand-off between its
+threads every step costs more than it fills), and so does the one-MjData-per-simulation path (a
+task that needs `mj_rnePostConstraint`), whose helpers would be Python threads contending for the
+GIL. Per step a lane does a fixed handful of numpy calls on preallocated buffers (no per-step
+allocation of population-sized arrays).
 
 Every number of a simulation depends only on that simulation (the batch and the kernels compute
 each simulation and individual alone), so returns and fitness are bit-identical at any thread
@@ -44,12 +45,15 @@ from engine.rollout import Rollout, StepSettings
 
 _ENV_STREAM, _WEIGHT_STREAM = 0, 1
 
-#: Native threads each lane's batch steps its physics on when there are several lanes (the lane's
-#: own and one helper): the cores stay busy while a lane waits for the GIL or after it has finished
-#: (2 threads, HalfCheetah P = 512: the threads busy 98.4-99.2 % of an evaluation's wall time,
-#: against 90-98 % with one; docs/throughput.md). Two at any lane count keeps the runnable physics
-#: threads at twice the cores.
+#: Native threads each lane's batch steps its physics on when there are several lanes of at least
+#: HELPER_MIN_SIMS simulations (the lane's own and one helper). Paired against one thread
+#: (`python -m benchmarks.physics_threads`, 2 threads): HalfCheetah P = 512, lanes of 256, wall
+#: 0.951-0.987 and CPU 0.987-1.008 in three runs; Go1 P = 256, lanes of 128, wall 0.954; the
+#: default Swimmer config's lanes of 32 wall 1.00-1.07, CPU +4-8 % (docs/throughput.md, "Two
+#: physics threads per lane").
 PHYSICS_THREADS = 2
+#: Simulations per lane from which its batch gets PHYSICS_THREADS threads by default.
+HELPER_MIN_SIMS = 128
 
 
 # -- seeds -------------------------------------------------------------------------------------
@@ -268,8 +272,8 @@ class Evaluator:
     split, at most one per two simulations; None: config.threads (0: all cores). Each lane has a
     pool of its own and steps its rows of the policy (`policy.rows`): one step kernel to compile
     whatever the number of lanes. physics_threads: native threads per lane's batch; None:
-    `PHYSICS_THREADS` with several lanes, 1 with one. The results are the same bit for bit at any
-    thread counts.
+    `PHYSICS_THREADS` with several lanes of at least `HELPER_MIN_SIMS` simulations each, else 1.
+    The results are the same bit for bit at any thread counts.
     """
 
     def __init__(
@@ -289,7 +293,8 @@ class Evaluator:
         bounds = lane_bounds(self.num_sims, threads)
         self.threads = len(bounds)
         if physics_threads is None:
-            physics_threads = PHYSICS_THREADS if len(bounds) > 1 else 1
+            smallest = min(stop - start for start, stop in bounds)
+            physics_threads = PHYSICS_THREADS if len(bounds) > 1 and smallest >= HELPER_MIN_SIMS else 1
         if isinstance(physics_threads, bool) or not isinstance(physics_threads, int) or physics_threads < 1:
             raise ValueError(f"physics_threads must be a positive int or None; got {physics_threads!r}")
         self.lanes: list[_Lane] = []

@@ -278,10 +278,11 @@ def record_evaluation(
     bookkeeping), summed over the lanes; and the part of the lanes' time that holds the GIL (all but
     MuJoCo's own stepping, which releases it: `mj_step` and `mj_rnePostConstraint` on the
     one-MjData-per-simulation path, the batch's step otherwise), in all and per lane as a share of
-    the lane's time. The physics includes the CPU of the threads other than the lanes' (the
-    batches' helper threads, `engine.evaluate.PHYSICS_THREADS`; /proc's counters where there are,
-    else the process's CPU less the lanes'), reported apart as `physics_helpers`; a lane's GIL share
-    counts an even part of it. One repeat per individual (the benchmark's configs)."""
+    the lane's time. The CPU of the threads other than the lanes' (/proc's counters where there
+    are, else the process's CPU less the lanes') is physics where the lanes' batches have helper
+    threads (`engine.evaluate.PHYSICS_THREADS`), reported apart as `physics_helpers`, a lane's GIL
+    share counting an even part of it; else it is the rest of the engine's. One repeat per
+    individual (the benchmark's configs)."""
     import mujoco
 
     from engine.evaluate import _ENV_STREAM, rollout_seeds
@@ -361,12 +362,15 @@ def record_evaluation(
     kernel = sum(c["kernel"] for c in clocks)
     setup = sum(c["setup"] for c in clocks)
     other = sum(c["lane"] for c in clocks) - in_lanes - pool_rest - kernel - setup
-    # the batches' helper threads step physics for the lanes: the CPU outside the lanes' threads
+    # the CPU outside the lanes' threads: the batches' helper threads stepping the lanes' physics
+    # where the pools have them, else the rest of the engine (Taichi's and the interpreter's threads)
     by_threads = split_by_thread(threads_before, threads_after, total_cpu, lane_threads)
     if by_threads is None:
-        helpers = max(0.0, total_cpu - sum(c["lane"] for c in clocks))
+        outside = max(0.0, total_cpu - sum(c["lane"] for c in clocks))
     else:
-        helpers = by_threads["outside_lanes"] + by_threads["ended_threads"]
+        outside = by_threads["outside_lanes"] + by_threads["ended_threads"]
+    helpers = outside if any(lane.pool.threads > 1 for lane in lanes) else 0.0
+    other += outside - helpers
     physics = in_lanes + helpers
     # the batch's step releases the GIL for all of sims.step but a few Python lines
     released = [(c["native"] if data_path else c["physics"]) + helpers / len(lanes) for c in clocks]

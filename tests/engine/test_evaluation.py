@@ -5,7 +5,7 @@ import pytest
 
 import envs
 from engine import config as cfg
-from engine.evaluate import PHYSICS_THREADS, Evaluator, _ObsAccumulator, rollout_seeds
+from engine.evaluate import HELPER_MIN_SIMS, PHYSICS_THREADS, Evaluator, _ObsAccumulator, rollout_seeds
 from engine.normalization import RunningNorm, batch_statistics
 from engine.policies import build_policy
 
@@ -164,7 +164,8 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
         norm.merge(*evaluator.evaluate(genomes, 0, norm).obs_delta)  # a non-trivial normalizer
         results[threads, physics_threads] = (evaluator.evaluate(genomes, 4, norm), norm)
         assert len(evaluator.lanes) == threads
-        expected = physics_threads or (PHYSICS_THREADS if threads > 1 else 1)
+        # 7 simulations: lanes below HELPER_MIN_SIMS keep one physics thread unless told otherwise
+        expected = physics_threads or 1
         assert [lane.pool.threads for lane in evaluator.lanes] == [min(expected, lane.n) for lane in evaluator.lanes]
         # the lanes step their rows of one policy: one compiled step kernel whatever the lane count
         assert all(lane.policy._step._kernel is evaluator.policy._step._kernel for lane in evaluator.lanes)
@@ -184,15 +185,24 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
     np.testing.assert_allclose(first.obs_delta[2], state["m2"], rtol=1e-11)
 
 
-def test_lanes_physics_threads_on_the_batch_but_not_on_the_one_mjdata_path():
-    """Several lanes step their batches on PHYSICS_THREADS native threads each; Ant's contact cost
-    (one MjData per simulation, Python threads) keeps one per lane; a bad count is a clear error."""
-    for task_id, per_lane in (("Hopper-v5", PHYSICS_THREADS), ("Ant-v5", 1)):
+def test_lanes_physics_threads_on_big_batches_but_not_on_the_one_mjdata_path():
+    """Several lanes of at least HELPER_MIN_SIMS simulations step their batches on PHYSICS_THREADS
+    native threads each by default, smaller ones on one, any on physics_threads when given; Ant's
+    contact cost (one MjData per simulation, Python threads) keeps one per lane; one lane keeps
+    one; a bad count is a clear error."""
+    big, small = 2 * HELPER_MIN_SIMS, 2 * HELPER_MIN_SIMS - 2  # lanes of HELPER_MIN_SIMS and one fewer
+    for task_id, batch in (("Hopper-v5", True), ("Ant-v5", False)):
         config = small_config(task_id=task_id)
-        for threads, expected in ((2, per_lane), (1, 1)):
-            evaluator = Evaluator(config, 4, threads=threads)
+        layouts = (
+            (big, 2, None, PHYSICS_THREADS if batch else 1),
+            (small, 2, None, 1),
+            (4, 2, 2, 2 if batch else 1),
+            (big, 1, None, 1),
+        )
+        for individuals, threads, physics_threads, expected in layouts:
+            evaluator = Evaluator(config, individuals, threads=threads, physics_threads=physics_threads)
             try:
-                assert [lane.pool.threads for lane in evaluator.lanes] == [expected] * threads, task_id
+                assert [lane.pool.threads for lane in evaluator.lanes] == [expected] * threads, (task_id, individuals)
             finally:
                 evaluator.close()
     with pytest.raises(ValueError, match="physics_threads must be a positive int or None; got 0"):
