@@ -4,9 +4,9 @@
                                            [--rounds 5] [--work-us 1000]
 
 The engine's lanes each step their own `mujoco.batch.Batch` (their own compiled model; single-
-threaded until `engine.evaluate.PHYSICS_THREADS`, as here), while the replay floor steps one batch
-with a thread per core. Both start from the same
-states and apply the same random actions here, with nothing else running, so any difference in
+threaded here, as the evaluator's lanes below `engine.evaluate.HELPER_MIN_SIMS` simulations), while
+the replay floor steps one batch with a thread per core. Both start from the same states
+and apply the same random actions here, with nothing else running, so any difference in
 their CPU per env-step is the split's own. Then lane A steps physics only while lane B, after each
 of its physics steps, does `--work-us` of thread CPU of another kind: a Python loop (the
 interpreter, almost no memory), sums over a 4 MB array (memory beyond L2) and small numpy calls (a

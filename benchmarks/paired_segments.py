@@ -37,7 +37,7 @@ import numpy as np
 
 from .throughput.measure import evolved_population, median_interval, priming_norm
 from .throughput.report import interval_basis, interval_text
-from .throughput.ways import Replay, engine_config, quiet_native_output, record_evaluation
+from .throughput.ways import Replay, engine_config, has_helper_threads, quiet_native_output, record_evaluation
 
 GENERATION = 1
 
@@ -186,7 +186,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
     dict per segment to `pairs` and the rollout start's process CPU seconds to `starts`."""
     clock, undo = _clock_lanes(evaluator)
     spans = _span_lanes(evaluator, undo, clock)
-    helpers = any(lane.pool.threads > 1 for lane in evaluator.lanes)
+    helpers = has_helper_threads(evaluator.lanes)
     marks = {"cpu": time.process_time(), "wall": time.perf_counter(), "clock": dict(clock), "steps": 0}
     replayed: dict[int, tuple] = {}  # segment -> (env-steps, process CPU, wall)
 

@@ -265,6 +265,12 @@ class Engine:
         self.evaluator.close()
 
 
+def has_helper_threads(lanes) -> bool:
+    """Whether the evaluator's lanes step their batches on helper threads too
+    (`engine.evaluate.PHYSICS_THREADS`): then the CPU outside the lanes' threads is their physics."""
+    return any(lane.pool.threads > 1 for lane in lanes)
+
+
 def record_evaluation(
     evaluator, evaluate: Callable[[], int], seed: int, generation: int
 ) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray | None]], dict]:
@@ -369,12 +375,14 @@ def record_evaluation(
         outside = max(0.0, total_cpu - sum(c["lane"] for c in clocks))
     else:
         outside = by_threads["outside_lanes"] + by_threads["ended_threads"]
-    helpers = outside if any(lane.pool.threads > 1 for lane in lanes) else 0.0
+    helpers = outside if has_helper_threads(lanes) else 0.0
     other += outside - helpers
     physics = in_lanes + helpers
-    # the batch's step releases the GIL for all of sims.step but a few Python lines
-    released = [(c["native"] if data_path else c["physics"]) + helpers / len(lanes) for c in clocks]
-    gil = [c["lane"] + helpers / len(lanes) - r for c, r in zip(clocks, released)]
+    # the batch's step releases the GIL for all of sims.step but a few Python lines; each lane's
+    # time counts an even part of the helpers' (which never hold the GIL)
+    helpers_per_lane = helpers / len(lanes)
+    gil = [c["lane"] - (c["native"] if data_path else c["physics"]) for c in clocks]
+    released = [c["lane"] + helpers_per_lane - g for c, g in zip(clocks, gil)]
     cpu_split = {
         "physics": physics * per,
         "physics_helpers": helpers * per,
@@ -384,7 +392,7 @@ def record_evaluation(
         "engine_rest": other * per,
         "gil_held": sum(gil) * per,
         "gil_released": sum(released) * per,
-        "gil_share_per_lane": [g / max(c["lane"] + helpers / len(lanes), 1e-12) for g, c in zip(gil, clocks)],
+        "gil_share_per_lane": [g / max(c["lane"] + helpers_per_lane, 1e-12) for g, c in zip(gil, clocks)],
         "lane_wall_share": [c["lane"] / max(wall, 1e-12) for c in clocks],
         "data_path": data_path,
     }
