@@ -7,7 +7,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from .gymnasium_terms import locomotion_reward, reset_noise, state_observation, xy_position_info
+from .gymnasium_terms import locomotion_reward, state_observation, xy_position_info
 from .task import Frame, Task, document_spaces, register_task
 
 
@@ -91,6 +91,7 @@ class Ant(Task):
     robot_task = "Ant-v5"
     morphology_variant = "han/AntMutilated-v0"
     Config = AntConfig
+    normal_qvel_noise = True
     derived_fields = ("xpos", "cfrc_ext")
 
     @property
@@ -113,9 +114,6 @@ class Ant(Task):
         c = self.config
         size = model.nq + model.nv - 2 * int(c.exclude_current_positions_from_observation)
         return size + (model.nbody - 1) * 6 * int(c.include_cfrc_ext_in_observation)
-
-    def reset_state(self, rng, model, init_qpos, init_qvel):
-        return reset_noise(rng, init_qpos, init_qvel, self.config.reset_noise_scale, normal_qvel=True)
 
     def before_step(self, frame: Frame):
         return frame.xpos[:, self._main_body, :2].copy()

@@ -1,6 +1,7 @@
 """Gymnasium's locomotion formulas, batched over simulations, for task modules.
 
-`reset_noise` (reset_model's draws), `state_observation` (qpos less the root position, then qvel),
+`reset_noise` (reset_model's draws; `reset_noise_rows` for many simulations at once),
+`state_observation` (qpos less the root position, then qvel),
 `in_open_range`, `locomotion_reward` (forward reward, healthy reward and termination, control and
 contact costs, with their info terms), `control_cost` and `xy_position_info`. Each rounds as
 Gymnasium's own env does, so that the tasks match it bit for bit (tests/envs).
@@ -17,6 +18,7 @@ __all__ = [
     "in_open_range",
     "locomotion_reward",
     "reset_noise",
+    "reset_noise_rows",
     "state_observation",
     "xy_position_info",
 ]
@@ -45,6 +47,34 @@ def reset_noise(
         qvel = init_qvel + scale * rng.standard_normal(len(init_qvel))
     else:
         qvel = init_qvel + rng.uniform(low=-scale, high=scale, size=len(init_qvel))
+    return qpos, qvel
+
+
+def reset_noise_rows(
+    rngs: list[np.random.Generator],
+    init_qpos: np.ndarray,
+    init_qvel: np.ndarray,
+    scale: float,
+    normal_qvel: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`reset_noise` for n simulations, generator k drawing row k: (n, nq) qpos and (n, nv) qvel from
+    (n, nq) and (n, nv) initial states, bit for bit those of n reset_noise calls.
+
+    Each generator makes one call per draw and the arithmetic runs on the whole batch: numpy's
+    `uniform(low, high)` is `low + (high - low) * random()` in C, elementwise as here (tests/envs
+    compare both with Gymnasium's resets)."""
+    unit_qpos = np.empty(init_qpos.shape)
+    draws_qvel = np.empty(init_qvel.shape)
+    for rng, unit, draws in zip(rngs, unit_qpos, draws_qvel):
+        rng.random(out=unit)
+        if normal_qvel:
+            rng.standard_normal(out=draws)
+        else:
+            rng.random(out=draws)
+    low, high = -scale, scale
+    width = high - low
+    qpos = init_qpos + (low + width * unit_qpos)
+    qvel = init_qvel + (scale * draws_qvel if normal_qvel else low + width * draws_qvel)
     return qpos, qvel
 
 

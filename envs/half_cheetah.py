@@ -8,7 +8,7 @@ import re
 import mujoco
 import numpy as np
 
-from .gymnasium_terms import locomotion_reward, reset_noise, state_observation
+from .gymnasium_terms import locomotion_reward, state_observation
 from .task import Frame, Task, document_spaces, register_task
 
 
@@ -101,15 +101,13 @@ class HalfCheetah(Task):
     robot_task = "HalfCheetah-v5"
     pendulum_variant = "han/PendulumCheetah-v0"
     Config = HalfCheetahConfig
+    normal_qvel_noise = True
 
     def compile(self, xml: str) -> mujoco.MjModel:
         return compile_without_settotalmass(xml)
 
     def observation_size(self, model):
         return model.nq + model.nv - int(self.config.exclude_current_positions_from_observation)
-
-    def reset_state(self, rng, model, init_qpos, init_qvel):
-        return reset_noise(rng, init_qpos, init_qvel, self.config.reset_noise_scale, normal_qvel=True)
 
     def before_step(self, frame: Frame):
         return frame.qpos[:, 0].copy()

@@ -30,8 +30,8 @@ import math
 from typing import Any
 
 import numpy as np
-from gymnasium.utils import seeding
 
+from .seeding import reseed
 from .simulators import BatchSimulations, DataSimulations, Simulations, resolve_threads
 from .task import Frame, Task, task_class
 
@@ -86,7 +86,9 @@ class Pool:
             self.sims = BatchSimulations(models, n, self.threads)
         for name in task.derived_fields:
             self.sims.array(name)  # bind once, so that every call refreshes it
-        self._init_state = [task.initial_state(m) for m in models]
+        init_states = [task.initial_state(m) for m in models]
+        self._init_qpos = np.stack([q for q, _ in init_states])  # (models, nq)
+        self._init_qvel = np.stack([v for _, v in init_states])
         self.obs_dim = int(task.observation_size(model))
         self.act_dim = int(model.nu)
         self.dt = float(model.opt.timestep) * task.frame_skip
@@ -128,22 +130,34 @@ class Pool:
             raise ValueError(f"seeds must be a sequence of {n} ints (one per simulation reset), got {seeds!r}")
         if n == 0:
             return self._obs[:0]
+        seed_list = list(seeds)
+        for seed in seed_list:
+            if seed is not None and (
+                isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0
+            ):
+                raise ValueError(f"seeds must be non-negative ints or None, got {seed!r}")
         self.sims.reset(ids)
-        qpos, qvel = self.sims.qpos, self.sims.qvel
-        nmodels = len(self.models)
-        seeded = []
-        for i, seed in zip(sel.tolist(), seeds):
-            if seed is not None:
-                seeded.append(i)
-                if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                    raise ValueError(f"seeds must be non-negative ints or None, got {seed!r}")
-                self._rngs[i] = seeding.np_random(int(seed))[0]
-            elif self._rngs[i] is None:
-                self._rngs[i] = seeding.np_random()[0]  # fresh entropy, as Gymnasium's lazy np_random
-            k = i % nmodels
-            q, v = self.task.reset_state(self._rngs[i], self.models[k], *self._init_state[k])
-            qpos[i] = q
-            qvel[i] = v
+        sel_list = sel.tolist()
+        seeded = [i for i, seed in zip(sel_list, seed_list) if seed is not None]
+        for i in sel_list:
+            if self._rngs[i] is None:  # fresh entropy, as Gymnasium's lazy np_random (kept if seeded)
+                self._rngs[i] = np.random.Generator(np.random.PCG64())
+        if seeded:
+            # Gymnasium's np_random(seed) is Generator(PCG64(seed)): each env's generator re-seeded
+            reseed([self._rngs[i] for i in seeded], [seed for seed in seed_list if seed is not None])
+        model_index = sel % len(self.models)
+        qpos, qvel = self.task.reset_states(
+            [self._rngs[i] for i in sel_list],
+            [self.models[k] for k in model_index.tolist()],
+            self._init_qpos[model_index],
+            self._init_qvel[model_index],
+        )
+        if ids is None:
+            self.sims.qpos[...] = qpos
+            self.sims.qvel[...] = qvel
+        else:
+            self.sims.qpos[sel] = qpos
+            self.sims.qvel[sel] = qvel
         failed = self.sims.forward(ids)
         for flag in self._flags.values():
             flag[sel] = False

@@ -17,8 +17,11 @@ from the batch's arrays. Subclass `Task` and decorate it with `register_task`::
                                                           # (a) one model, or one per simulation
                                                           #     (variants with MjData's layout)
         def observation_size(self, model) -> int
+        normal_qvel_noise = False           # the stock reset_state: qpos + U(-s, s), qvel + U(-s, s)
+                                            # (True: qvel + s * N(0, 1)), drawn for a batch at once
         def reset_state(self, rng, model, init_qpos, init_qvel) -> (qpos, qvel)
-                                                          # Gymnasium's reset_model draws, in order
+                                                          # or: Gymnasium's reset_model draws, in
+                                                          #     order (then one call per simulation)
         def before_step(self, frame) -> object            # copies the reward needs from before
         def apply_actions(self, sims, actions, ids)       # (b) default: ctrl = action, frame_skip
                                                           #     mj_steps; override for PD control
@@ -51,7 +54,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import mujoco
 import numpy as np
 
-from .gymnasium_terms import reset_noise
+from .gymnasium_terms import reset_noise, reset_noise_rows
 from .keywords import check_keywords
 
 if TYPE_CHECKING:
@@ -182,6 +185,8 @@ class Task:
     feet: ClassVar[tuple[str, ...]] = ()
     #: the paper's threshold factor rho of the fixed-point criterion for this task.
     convergence_rho: ClassVar[float] = 0.9
+    #: the stock reset's qvel noise: normal (scale * N(0, 1), HalfCheetah, Ant) or uniform.
+    normal_qvel_noise: ClassVar[bool] = False
 
     #: False when the pool's caller never asks for `info` (set by the pool before `setup`): the
     #: task may skip the bookkeeping only `info` reads; observations and rewards stay the same.
@@ -253,7 +258,24 @@ class Task:
         init_qvel: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The state an episode starts from, drawn from the env's generator as Gymnasium does."""
-        return reset_noise(rng, init_qpos, init_qvel, self.config.reset_noise_scale)
+        return reset_noise(rng, init_qpos, init_qvel, self.config.reset_noise_scale, self.normal_qvel_noise)
+
+    def reset_states(
+        self,
+        rngs: list[np.random.Generator],
+        models: list[mujoco.MjModel],
+        init_qpos: np.ndarray,
+        init_qvel: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`reset_state` of n simulations, (n, nq) and (n, nv), from their generators, models and
+        (n, nq) and (n, nv) initial states. A task that draws its own reset (overrides reset_state)
+        is called once per simulation; the stock draws are made for the batch at once."""
+        if type(self).reset_state is not Task.reset_state:
+            qpos, qvel = np.empty(init_qpos.shape), np.empty(init_qvel.shape)
+            for k, (rng, model) in enumerate(zip(rngs, models)):
+                qpos[k], qvel[k] = self.reset_state(rng, model, init_qpos[k], init_qvel[k])
+            return qpos, qvel
+        return reset_noise_rows(rngs, init_qpos, init_qvel, self.config.reset_noise_scale, self.normal_qvel_noise)
 
     def setup(self, sims: Simulations) -> None:
         """Called once by the pool, after the simulations exist: allocate per-env buffers here."""

@@ -258,7 +258,10 @@ class Engine:
         return result.env_steps, time.perf_counter() - start
 
     def record(self) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray | None]], dict]:
-        """Run the evaluation once (untimed) and return what `record_evaluation` gives."""
+        """Run the evaluation twice (untimed) and return what `record_evaluation` gives of the second:
+        the first draws what the timed rounds reuse (W0, fixed per slot or per generation), so the
+        split is of the evaluation the rounds time (the same trajectories)."""
+        self.run()
         return record_evaluation(self.evaluator, lambda: self.run()[0], self.config.seed, self.GENERATION)
 
     def close(self) -> None:
