@@ -50,6 +50,22 @@ def reset_noise(
     return qpos, qvel
 
 
+def _uniform_is_low_plus_width_times_random() -> bool:
+    """Whether this numpy's `Generator.uniform(low, high)` rounds as `low + (high - low) * random()`
+    computed in two numpy operations. Its C code is that expression; a build that fuses the
+    multiply-add into one FMA instruction (compilers may, on ARM64 for one) rounds apart, which
+    draws of awkward bounds show at once."""
+    low, high = -0.1, 0.3
+    drawn = np.random.default_rng(20261222).uniform(low, high, 1024)
+    composed = low + (high - low) * np.random.default_rng(20261222).random(1024)
+    return drawn.tobytes() == composed.tobytes()
+
+
+#: `reset_noise_rows` draws unit uniforms and scales them for the whole batch (else one
+#: `uniform` call per simulation and row, which rounds as Gymnasium's env whatever the build).
+UNIFORM_FROM_RANDOM = _uniform_is_low_plus_width_times_random()
+
+
 def reset_noise_rows(
     rngs: list[np.random.Generator],
     init_qpos: np.ndarray,
@@ -61,20 +77,31 @@ def reset_noise_rows(
     (n, nq) and (n, nv) initial states, bit for bit those of n reset_noise calls.
 
     Each generator makes one call per draw and the arithmetic runs on the whole batch: numpy's
-    `uniform(low, high)` is `low + (high - low) * random()` in C, elementwise as here (tests/envs
-    compare both with Gymnasium's resets)."""
-    unit_qpos = np.empty(init_qpos.shape)
-    draws_qvel = np.empty(init_qvel.shape)
-    for rng, unit, draws in zip(rngs, unit_qpos, draws_qvel):
-        rng.random(out=unit)
-        if normal_qvel:
-            rng.standard_normal(out=draws)
-        else:
-            rng.random(out=draws)
+    `uniform(low, high)` is `low + (high - low) * random()`, which `UNIFORM_FROM_RANDOM` checks
+    this numpy rounds as the batch's two operations do (tests/envs compare both ways with
+    `reset_noise` and Gymnasium's resets)."""
     low, high = -scale, scale
-    width = high - low
-    qpos = init_qpos + (low + width * unit_qpos)
-    qvel = init_qvel + (scale * draws_qvel if normal_qvel else low + width * draws_qvel)
+    composed = UNIFORM_FROM_RANDOM
+    draws_qpos = np.empty(init_qpos.shape)
+    draws_qvel = np.empty(init_qvel.shape)
+    for rng, draws_q, draws_v in zip(rngs, draws_qpos, draws_qvel):
+        if composed:
+            rng.random(out=draws_q)
+        else:
+            draws_q[...] = rng.uniform(low, high, len(draws_q))
+        if normal_qvel:
+            rng.standard_normal(out=draws_v)
+        elif composed:
+            rng.random(out=draws_v)
+        else:
+            draws_v[...] = rng.uniform(low, high, len(draws_v))
+    if composed:
+        width = high - low
+        draws_qpos = low + width * draws_qpos
+        if not normal_qvel:
+            draws_qvel = low + width * draws_qvel
+    qpos = init_qpos + draws_qpos
+    qvel = init_qvel + (scale * draws_qvel if normal_qvel else draws_qvel)
     return qpos, qvel
 
 

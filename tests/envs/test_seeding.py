@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import envs
+from envs import gymnasium_terms
 from envs.gymnasium_terms import reset_noise, reset_noise_rows
 from envs.seeding import pcg64_states, reseed
 
@@ -43,8 +44,14 @@ def test_a_reseeded_generator_draws_as_a_new_one():
         assert g.standard_normal(9).tobytes() == fresh.standard_normal(9).tobytes()
 
 
+@pytest.mark.parametrize("composed", [True, False])
 @pytest.mark.parametrize("normal_qvel", [False, True])
-def test_reset_noise_rows_are_reset_noise_row_by_row(normal_qvel):
+def test_reset_noise_rows_are_reset_noise_row_by_row(normal_qvel, composed, monkeypatch):
+    """Both ways: the batch's arithmetic on unit uniforms (where this numpy's uniform rounds so, as
+    here), and one uniform call per row (a build with a fused multiply-add)."""
+    if composed and not gymnasium_terms.UNIFORM_FROM_RANDOM:
+        pytest.skip("this numpy's uniform rounds apart from the composed arithmetic (the pool does not use it)")
+    monkeypatch.setattr(gymnasium_terms, "UNIFORM_FROM_RANDOM", composed)
     rng = np.random.default_rng()
     n, nq, nv = 7, 9, 8
     scale = float(rng.uniform(1e-3, 1.0))
