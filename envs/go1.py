@@ -50,41 +50,41 @@ class Go1WalkConfig:
     xml_file: str = str(GO1_XML)
 
 
-# The rotation matrix of a unit quaternion (w, x, y, z), entry by entry, is 1 - 2 (yy + zz),
+# The rotation matrix of a unit quaternion (w, x, y, z), row by row, is 1 - 2 (yy + zz),
 # 2 (xy - wz), 2 (xz + wy) / 2 (xy + wz), 1 - 2 (xx + zz), 2 (yz - wx) / 2 (xz - wy),
 # 2 (yz + wx), 1 - 2 (xx + yy). Computed in a few numpy calls on all entries at once (each call
-# costs a lane several microseconds of cold caches, whatever its size): the nine products
-# (quaternion components _PRODUCT_LEFT x _PRODUCT_RIGHT: yy zz xy wz xz wy xx yz wx), each entry's
-# first product plus its sign times its second (a + (-1) b is a - b exactly), times 2, and 1 minus
-# that on the diagonal: per element the same IEEE operations as the formulas, so the same bits.
-_PRODUCT_LEFT = np.array([2, 3, 1, 0, 1, 0, 1, 2, 0])
-_PRODUCT_RIGHT = np.array([2, 3, 2, 3, 3, 2, 1, 3, 1])
-_ENTRY_FIRST = np.array([0, 2, 4, 2, 6, 7, 4, 7, 6])
-_ENTRY_SECOND = np.array([1, 3, 5, 3, 1, 8, 5, 8, 0])
+# costs a lane several microseconds of cold caches, whatever its size): both products of every
+# entry from one gather of factor pairs (components _FACTOR_LEFT x _FACTOR_RIGHT, the entries' first
+# products then their second), the first plus the second times its sign (a + (-1) b is a - b
+# exactly), times 2, and 1 minus that on the diagonal: per element the same IEEE operations as the
+# formulas, so the same bits (tests/envs/test_paper_tasks.py).
+_FACTOR_LEFT = np.array([2, 1, 1, 1, 1, 2, 1, 2, 1, 3, 0, 0, 0, 3, 0, 0, 0, 2])
+_FACTOR_RIGHT = np.array([2, 2, 3, 2, 1, 3, 3, 3, 1, 3, 3, 2, 3, 3, 1, 2, 1, 2])
 _ENTRY_SIGN = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
-_DIAGONAL = np.array([0, 4, 8])
+# each row of R^T v's terms: R's entries times v's components (v0 for row 0, v1 for row 1, v2 for row 2)
+_VELOCITY_OF_ENTRY = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2])
 
 
-def _rotations(quat: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotation matrices (body to world) of (n, 4) unit quaternions (w, x, y, z)."""
-    products = quat[:, _PRODUCT_LEFT] * quat[:, _PRODUCT_RIGHT]
-    rot = products[:, _ENTRY_FIRST]
-    rot += products[:, _ENTRY_SECOND] * _ENTRY_SIGN
+def _rotation_entries(quat: np.ndarray) -> np.ndarray:
+    """(n, 9) rotation matrices (body to world), row-major, of (n, 4) unit quaternions (w, x, y, z)."""
+    products = quat[:, _FACTOR_LEFT] * quat[:, _FACTOR_RIGHT]
+    rot, second = products[:, :9], products[:, 9:]
+    second *= _ENTRY_SIGN
+    rot += second
     rot *= 2
-    rot[:, _DIAGONAL] = 1 - rot[:, _DIAGONAL]
-    return rot.reshape(-1, 3, 3)
+    np.subtract(1, rot[:, ::4], out=rot[:, ::4])  # the diagonal: entries 0, 4, 8
+    return rot
 
 
 def _base_velocity_and_gravity(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-    rot = _rotations(frame.qpos[:, 3:7])
-    velocity = frame.qvel[:, 0:3]
+    rot = _rotation_entries(frame.qpos[:, 3:7])
     # rot^T v summed as einsum("nji,nj->ni") sums it, from +0: 0 + r0 v0 + r1 v1 + r2 v2 (an all-zero
-    # sum is +0 then, not -0)
-    linvel = rot[:, 0, :] * velocity[:, 0:1]
-    linvel += 0.0
-    linvel += rot[:, 1, :] * velocity[:, 1:2]
-    linvel += rot[:, 2, :] * velocity[:, 2:3]
-    return linvel, -rot[:, 2, :]
+    # sum is +0 then, not -0); terms[:, 3 j + i] = R[j, i] v_j
+    terms = rot * frame.qvel[:, _VELOCITY_OF_ENTRY]
+    linvel = terms[:, 0:3] + 0.0
+    linvel += terms[:, 3:6]
+    linvel += terms[:, 6:9]
+    return linvel, -rot[:, 6:9]
 
 
 @register_task
