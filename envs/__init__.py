@@ -5,9 +5,9 @@
     envs.TASKS                                                      # task_id -> task class
 
 Modules: `task` (the task interface and registry), `gymnasium_terms` (Gymnasium's formulas),
-`simulators` (MuJoCo backends), `pool` (`Pool`), `wrappers` (Gymnasium's APIs over a pool); `base`
-re-exports all a task module needs. One module per task below; importing `envs` registers them all
-(the `han/...` ones with Gymnasium too).
+`simulators` (MuJoCo backends), `seeding` (many generators seeded at once), `pool` (`Pool`),
+`wrappers` (Gymnasium's APIs over a pool); `base` re-exports all a task module needs. One module
+per task below; importing `envs` registers them all (the `han/...` ones with Gymnasium too).
 """
 
 from . import (  # noqa: F401  (each task module registers its task)
