@@ -40,8 +40,7 @@ def measure(task_id: str, sims: int) -> dict:
         task, qpos, qvel = pool.task, pool.sims.qpos, pool.sims.qvel
         generators = [np.random.default_rng() for _ in range(sims)]
         models = [pool.models[i % len(pool.models)] for i in range(sims)]
-        index = np.arange(sims) % len(pool.models)
-        init_qpos, init_qvel = pool._init_qpos[index], pool._init_qvel[index]
+        init_qpos, init_qvel = (np.stack(part) for part in zip(*(task.initial_state(m) for m in models)))
         times: dict[str, list[float]] = {key: [] for key in ("reseed", "np_random", "rows", "per_sim", "reset")}
 
         def per_simulation_draws():
