@@ -28,7 +28,6 @@ at the end (`_ObsAccumulator`), also independently of the thread count.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -38,6 +37,7 @@ import numpy as np
 
 import envs
 import kernels
+from engine import compiled
 from engine import config as cfg
 from engine.normalization import RunningNorm
 from engine.policies import build_policy
@@ -91,8 +91,8 @@ class _ObsAccumulator:
     mean)^2). Algebraically this is the count, mean and sum of squared deviations of all rows that
     `RunningNorm.update` would have merged step by step; in floating point the two agree to ~1e-12
     relative (tests/test_throughput.py). Rows with a non-finite entry are dropped, as
-    `batch_statistics` does: a step whose deviations do not sum to a finite number takes the exact
-    per-row path. The result does not depend on how the simulations are split into lanes.
+    `batch_statistics` does: a step with a non-finite deviation takes the exact per-row path. The
+    result does not depend on how the simulations are split into lanes.
     """
 
     def __init__(self, n: int, dim: int):
@@ -100,7 +100,6 @@ class _ObsAccumulator:
         self.s1 = np.zeros((n, dim))
         self.s2 = np.zeros((n, dim))
         self.counts = np.zeros(n, np.int64)
-        self._dev = np.zeros((n, dim))
 
     def start(self, obs: np.ndarray) -> None:
         np.copyto(self.shift, obs)
@@ -110,16 +109,10 @@ class _ObsAccumulator:
         self.counts.fill(0)
 
     def add(self, obs: np.ndarray) -> None:
-        """Fold in one observation of every simulation."""
-        dev = self._dev
-        np.subtract(obs, self.shift, out=dev)
-        if not math.isfinite(dev.sum()):
+        """Fold in one observation of every simulation (in one compiled pass; the rows one by one
+        where some deviation is not finite)."""
+        if not compiled.accumulate_deviations(obs, self.shift, self.s1, self.s2, self.counts):
             self._add_rows(obs, np.arange(len(obs)))
-            return
-        self.s1 += dev
-        np.multiply(dev, dev, out=dev)
-        self.s2 += dev
-        self.counts += 1
 
     def add_live(self, obs: np.ndarray, live: np.ndarray) -> None:
         """Fold in the observations of the simulations `live` (int ids); `obs` has all n rows."""

@@ -13,7 +13,8 @@ a termination the episode mode decides what happens to that simulation:
 The evaluator's lanes (`engine.evaluate`) and the deployments (`engine.deploy`) both loop over
 `Rollout.step` and `Rollout.end_episodes`; only what they do with each step differs (sum returns and
 observation statistics, or record weights and info). Per step a rollout does a fixed handful of
-numpy calls on preallocated buffers.
+calls on preallocated buffers: the normalization and the clips in compiled loops (`engine.compiled`),
+bit for bit numpy's operations.
 """
 
 from __future__ import annotations
@@ -23,12 +24,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import compiled
+
 __all__ = ["EPISODE_MODES", "TRAINING_EPISODE_MODES", "Rollout", "StepSettings"]
+
 
 #: What follows a termination (see the module docstring).
 EPISODE_MODES = ("stop", "reset", "ignore")
 #: The modes a training run may use (task.episode): "ignore" would sum rewards of a fallen body.
 TRAINING_EPISODE_MODES = ("stop", "reset")
+
+#: `ndarray.any` without its Python frame (the same reduction)
+_any = np.logical_or.reduce
 
 
 @dataclass(frozen=True)
@@ -82,6 +89,9 @@ class Rollout:
         self.live: np.ndarray | None = None
         self.env_steps = 0
         self.settings = StepSettings()
+        # the clip bounds in the buffers' dtypes, as numpy's clip takes a Python float bound
+        self._obs_bounds = np.array([-np.inf, np.inf], dtype)
+        self._action_bounds = np.array([-1.0, 1.0], dtype)
         # the kernels' policies write into a given buffer; a scripted policy may only return actions
         self._step_into = "out" in inspect.signature(policy.step).parameters
 
@@ -89,6 +99,9 @@ class Rollout:
         """Reset every simulation (one environment seed each) and the episode bookkeeping; returns
         `obs`. The policy's own start (genomes, initial weights) is the caller's."""
         self.settings = settings
+        clip = np.inf if settings.obs_clip is None else settings.obs_clip
+        self._obs_bounds[...] = (-clip, clip)
+        self._action_bounds[...] = (-settings.action_clip, settings.action_clip)
         self.obs[...] = self.pool.reset(env_seeds)
         self.alive.fill(True)
         self.live = None
@@ -100,18 +113,15 @@ class Rollout:
         alone) and clip; returns `actions`."""
         s, obs, policy_obs, actions = self.settings, self.obs, self.policy_obs, self.actions
         if s.obs_mean is not None:
-            # RunningNorm.normalize with the frozen mean and std, the same operations
-            np.subtract(obs, s.obs_mean, out=policy_obs, casting="same_kind")
-            np.divide(policy_obs, s.obs_std, out=policy_obs, casting="same_kind")
-            if s.obs_clip is not None:
-                np.clip(policy_obs, -s.obs_clip, s.obs_clip, out=policy_obs)
+            # RunningNorm.normalize with the frozen mean and std, and its clip: the same operations
+            compiled.normalize_into(obs, s.obs_mean, s.obs_std, self._obs_bounds, policy_obs)
         else:
             np.copyto(policy_obs, obs, casting="same_kind")
         if self._step_into:
             self.policy.step(policy_obs, out=actions)
         else:
             actions[...] = self.policy.step(policy_obs)
-        np.clip(actions, -s.action_clip, s.action_clip, out=actions)
+        compiled.clip_in_place(actions, self._action_bounds)
         return actions
 
     def step(self) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
@@ -121,8 +131,7 @@ class Rollout:
         actions = self.act()
         live = self.live
         if live is None:
-            obs, reward, terminated = self.pool.step(actions)
-            self.obs[...] = obs
+            _, reward, terminated = self.pool.step(actions, out=self.obs)
             self.env_steps += self.n
         else:
             obs, reward, terminated = self.pool.step(actions[live], live)
@@ -133,7 +142,7 @@ class Rollout:
     def end_episodes(self, terminated: np.ndarray) -> bool:
         """Apply the episode mode to the simulations whose episode the last step ended (`terminated`
         as `step` returned it); True once no simulation is left to step."""
-        if not terminated.any():
+        if not _any(terminated):
             return False
         live = self.live
         ended = np.flatnonzero(terminated) if live is None else live[terminated]

@@ -142,7 +142,9 @@ class Ant(Task):
             contact_cost = c.contact_cost_weight * np.sum(squares, axis=1)
         else:  # cfrc_ext is not computed then; 0 * its (finite, clipped) square sum is +0.0
             contact_cost = np.zeros(frame.n)
-        reward, terminated, terms = locomotion_reward(c, xy_velocity[:, 0], actions, healthy, contact_cost)
+        reward, terminated, terms = locomotion_reward(
+            c, xy_velocity[:, 0], actions, healthy, contact_cost, with_terms=self.keep_info
+        )
         return reward, terminated, {"x_velocity": xy_velocity[:, 0], "y_velocity": xy_velocity[:, 1], **terms}
 
     def info(self, frame: Frame):

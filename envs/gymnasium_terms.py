@@ -27,10 +27,22 @@ __all__ = [
 def control_cost(actions: np.ndarray, weight: float) -> np.ndarray:
     """Gymnasium's `weight * sum(action**2)` per row, in the actions' dtype.
 
-    Gymnasium computes it on the float32 action, so the sum and the product are float32 there;
-    numpy's row reduction here rounds exactly as its reduction of each row alone does.
+    Gymnasium computes it on the float32 action, so the sum and the product are float32 there.
+    numpy sums a row of fewer than 8 left to right, and so does its reduction over the columns of
+    a column-major array, one column added to all rows at a time: the same additions, in one
+    vectorized loop per column instead of a loop call per row (a third faster for 256 rows of 6).
+    Longer rows are summed pairwise, in blocks of 8, so they keep numpy's row reduction
+    (tests/envs/test_gymnasium_terms.py compares both with each row's own sum).
     """
-    return weight * np.add.reduce(np.square(actions), axis=1)  # np.sum's own reduction, without its wrapper
+    if actions.ndim == 2 and actions.shape[1] < _PAIRWISE_BLOCK:
+        squares = np.square(actions, out=np.empty(actions.shape, actions.dtype, order="F"))
+    else:
+        squares = np.square(actions)
+    return weight * np.add.reduce(squares, axis=1)  # np.sum's own reduction, without its wrapper
+
+
+#: numpy's pairwise summation adds rows shorter than this one element after the other.
+_PAIRWISE_BLOCK = 8
 
 
 def reset_noise(
@@ -132,25 +144,33 @@ def locomotion_reward(
     actions: np.ndarray,
     healthy: np.ndarray | None = None,
     contact_cost: np.ndarray | None = None,
+    with_terms: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Gymnasium's locomotion reward: (reward, terminated, reward terms).
 
     reward = (forward_reward_weight * x_velocity [+ healthy_reward * healthy])
     - (ctrl_cost_weight * sum(action**2) [+ contact_cost]), grouped as Gymnasium adds. With healthy,
     terminated = ~healthy if config.terminate_when_unhealthy; never otherwise. The terms, in order:
-    reward_forward, reward_ctrl, [reward_contact,] [reward_survive].
+    reward_forward, reward_ctrl, [reward_contact,] [reward_survive]; with_terms=False (a pool that
+    keeps no info) returns no terms and skips what only they need.
     """
-    forward = config.forward_reward_weight * x_velocity
+    weight = config.forward_reward_weight
+    if with_terms or weight != 1.0:
+        forward = weight * x_velocity
+    else:
+        forward = x_velocity  # x * 1.0 is x, bit for bit
     ctrl_cost = control_cost(actions, config.ctrl_cost_weight)
-    terms = {"reward_forward": forward, "reward_ctrl": -ctrl_cost}
+    terms = {"reward_forward": forward, "reward_ctrl": -ctrl_cost} if with_terms else {}
     costs = ctrl_cost
     if contact_cost is not None:
         costs = ctrl_cost + contact_cost
-        terms["reward_contact"] = -contact_cost
+        if with_terms:
+            terms["reward_contact"] = -contact_cost
     if healthy is None:
         return forward - costs, np.zeros(len(x_velocity), bool), terms
     survive = healthy * config.healthy_reward
-    terms["reward_survive"] = survive
+    if with_terms:
+        terms["reward_survive"] = survive
     terminated = ~healthy if config.terminate_when_unhealthy else np.zeros(len(healthy), bool)
     return (forward + survive) - costs, terminated, terms
 

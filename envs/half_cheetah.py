@@ -8,6 +8,7 @@ import re
 import mujoco
 import numpy as np
 
+from . import compiled
 from .gymnasium_terms import locomotion_reward, state_observation
 from .task import Frame, Task, document_spaces, register_task
 
@@ -112,13 +113,28 @@ class HalfCheetah(Task):
     def before_step(self, frame: Frame):
         return frame.qpos[:, 0].copy()
 
+    def _fused_step(self, sims, actions, obs, reward, terminated):
+        c = self.config
+        return compiled.locomotion_step(
+            sims,
+            actions,
+            obs,
+            reward,
+            terminated,
+            skip=int(c.exclude_current_positions_from_observation),
+            x_column=0,
+            frame_skip=self.frame_skip,
+            forward_weight=c.forward_reward_weight,
+            ctrl_weight=c.ctrl_cost_weight,
+        )
+
     def _get_obs(self, frame: Frame, out: np.ndarray) -> np.ndarray:
         skip = int(self.config.exclude_current_positions_from_observation)
         return state_observation(frame.qpos, frame.qvel, skip, out)
 
     def _get_reward(self, frame: Frame, x_before: np.ndarray, actions: np.ndarray):
         x_velocity = self._velocity(frame, frame.qpos[:, 0], x_before)
-        reward, terminated, terms = locomotion_reward(self.config, x_velocity, actions)
+        reward, terminated, terms = locomotion_reward(self.config, x_velocity, actions, with_terms=self.keep_info)
         return reward, terminated, {"x_velocity": x_velocity, **terms}
 
     def info(self, frame: Frame):

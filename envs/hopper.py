@@ -89,7 +89,9 @@ class Hopper(Task):
     def _get_reward(self, frame: Frame, x_before: np.ndarray, actions: np.ndarray):
         x_velocity = self._velocity(frame, frame.qpos[:, 0], x_before)
         healthy = self._healthy(frame.qpos, frame.qvel)
-        reward, terminated, terms = locomotion_reward(self.config, x_velocity, actions, healthy)
+        reward, terminated, terms = locomotion_reward(
+            self.config, x_velocity, actions, healthy, with_terms=self.keep_info
+        )
         return reward, terminated, {"x_velocity": x_velocity, **terms}
 
     def info(self, frame: Frame):

@@ -6,11 +6,12 @@ Pool API (`envs.make_pool(task_id, num_envs, threads=None, variants=None, info=T
     obs = pool.reset(seeds, ids=None)    # (n, obs_dim) float64; seeds (n,) ints, or None entries /
                                          # seeds=None to continue each env's generator (Gymnasium's
                                          # reset() without a seed); noise draws identical to Gymnasium
-    obs, reward, terminated = pool.step(actions, ids=None)
+    obs, reward, terminated = pool.step(actions, ids=None, out=None)
                                          # actions (n, act_dim) float32/float64 for the simulations ids
                                          # (sorted unique ints or a boolean mask; None = all); no
                                          # autoreset, no truncation; the arrays are preallocated views
-                                         # that the next call overwrites
+                                         # that the next call overwrites; out: a C-contiguous
+                                         # (n, obs_dim) float64 array to write obs into instead
     pool.info(ids=None)                  # dict of (n,) arrays: the task's extras (x_position,
                                          # x_velocity, reward terms, ...) and the flags below,
                                          # computed on demand only; a pool made with info=False
@@ -26,11 +27,11 @@ state and its episode ended). None of these touch the other simulations.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
+from . import compiled
 from .seeding import reseed
 from .simulators import BatchSimulations, DataSimulations, Simulations, resolve_threads
 from .task import Frame, Task, task_class
@@ -184,17 +185,29 @@ class Pool:
             actions = actions.astype(np.float64)
         return actions
 
-    def step(self, actions: Any, ids: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Advance the simulations ids by one control step; (obs, reward, terminated), (n, ...)."""
+    def _check_out(self, out: Any, n: int) -> np.ndarray:
+        if (
+            type(out) is not np.ndarray
+            or out.shape != (n, self.obs_dim)
+            or out.dtype != np.float64
+            or not out.flags.c_contiguous
+        ):
+            raise ValueError(f"out must be a C-contiguous float64 array of shape ({n}, {self.obs_dim})")
+        return out
+
+    def step(
+        self, actions: Any, ids: Any = None, out: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance the simulations ids by one control step; (obs, reward, terminated), (n, ...).
+        obs is `out` where given (the caller's buffer, written in place of the pool's own)."""
         ids = _as_ids(ids, self.num_envs)
         n = self.num_envs if ids is None else len(ids)
         actions = self._check_actions(actions, n)
-        obs, reward, terminated = self._obs[:n], self._reward[:n], self._terminated[:n]
+        obs = self._obs[:n] if out is None else self._check_out(out, n)
+        reward, terminated = self._reward[:n], self._terminated[:n]
         if n == 0:
             return obs, reward, terminated
-        # one reduction: a finite sum means every action is finite (a NaN or inf makes it non-finite;
-        # an overflowing sum of finite actions only sends them to the exact test below)
-        finite = None if math.isfinite(np.add.reduce(actions, axis=None)) else np.isfinite(actions).all(axis=1)
+        finite = None if compiled.all_finite(actions) else np.isfinite(actions).all(axis=1)
         if finite is None or finite.all():
             self._step(actions, ids, obs, reward, terminated)
             return obs, reward, terminated
@@ -222,6 +235,13 @@ class Pool:
     def _step(self, actions, ids, obs, reward, terminated) -> None:
         task, sims = self.task, self.sims
         keeps_info = self.keeps_info
+        if ids is None and not keeps_info and task._fused_step is not None:
+            failed = task._fused_step(sims, actions, obs, reward, terminated)
+            if failed is not None:
+                if len(failed):
+                    self._flags["physics_error"][failed] = True
+                    terminated[failed] = True
+                return
         before = task.before_step(Frame(sims, ids))
         if keeps_info:  # the flags are info's alone: a pool without it reads no clock nor counters
             time_before = sims.time.copy() if ids is None else sims.time[ids]

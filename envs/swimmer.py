@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 
+from . import compiled
 from .gymnasium_terms import locomotion_reward, state_observation, xy_position_info
 from .task import Frame, Task, register_task
 
@@ -59,13 +60,30 @@ class Swimmer(Task):
     def before_step(self, frame: Frame):
         return frame.qpos[:, 0:2].copy()
 
+    def _fused_step(self, sims, actions, obs, reward, terminated):
+        c = self.config
+        return compiled.locomotion_step(
+            sims,
+            actions,
+            obs,
+            reward,
+            terminated,
+            skip=2 * int(c.exclude_current_positions_from_observation),
+            x_column=0,
+            frame_skip=self.frame_skip,
+            forward_weight=c.forward_reward_weight,
+            ctrl_weight=c.ctrl_cost_weight,
+        )
+
     def _get_obs(self, frame: Frame, out: np.ndarray) -> np.ndarray:
         skip = 2 * int(self.config.exclude_current_positions_from_observation)
         return state_observation(frame.qpos, frame.qvel, skip, out)
 
     def _get_reward(self, frame: Frame, xy_before: np.ndarray, actions: np.ndarray):
         xy_velocity = self._velocity(frame, frame.qpos[:, 0:2], xy_before)
-        reward, terminated, terms = locomotion_reward(self.config, xy_velocity[:, 0], actions)
+        reward, terminated, terms = locomotion_reward(
+            self.config, xy_velocity[:, 0], actions, with_terms=self.keep_info
+        )
         return reward, terminated, {"x_velocity": xy_velocity[:, 0], "y_velocity": xy_velocity[:, 1], **terms}
 
     def info(self, frame: Frame):

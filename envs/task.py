@@ -31,6 +31,9 @@ from the batch's arrays. Subclass `Task` and decorate it with `register_task`::
                                                           #     for info()
         def info(self, frame) -> dict                     # (c) state extras computed on demand
         def setup(self, sims) / on_reset(self, ids)       # per-env buffers of the task itself
+        def _fused_step(self, sims, actions, obs, reward, terminated) -> failed ids
+                                                          # optional: the whole step of every
+                                                          #     simulation, without info (below)
 
 `frame` is a `Frame`: `frame.qpos`, `frame.qvel`, `frame.ctrl`, `frame.time` and each of
 `derived_fields` as (n, ...) arrays of the simulations of the call (views of the live arrays when
@@ -41,7 +44,11 @@ all simulations take part, so copy what must outlive the call). `sims` is the si
 
 `self.keep_info` is False in a pool made with info=False (the evaluator's, which never asks for
 `info`): the task may then skip what only `info` reads (episode statistics, extras) but must give
-the same observations, rewards and terminations.
+the same observations, rewards and terminations. Such a pool, stepping every simulation, calls the
+task's `_fused_step` instead of the hooks above where the task defines one: the same step (actions
+to ctrl, the physics, observations, rewards and terminations written into the pool's buffers)
+done in compiled loops, bit for bit the hooks' results. It is a class's own: a subclass that
+changes any hook gets none unless it defines its own.
 """
 
 from __future__ import annotations
@@ -191,6 +198,15 @@ class Task:
     #: False when the pool's caller never asks for `info` (set by the pool before `setup`): the
     #: task may skip the bookkeeping only `info` reads; observations and rewards stay the same.
     keep_info: bool = True
+
+    #: `_fused_step(sims, actions, obs, reward, terminated) -> failed ids` (see the module
+    #: docstring), or None: the pool then calls before_step, apply_actions, _get_obs, _get_reward.
+    _fused_step: ClassVar[Callable[..., np.ndarray] | None] = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "_fused_step" not in cls.__dict__:  # not inherited: it stands for the hooks of its class
+            cls._fused_step = None
 
     def __init__(self, config: Any = None, **kwargs: Any):
         if config is None:

@@ -3,7 +3,6 @@ the launch path of the step kernels."""
 
 import copy
 import math
-import operator
 import time
 import weakref
 
@@ -199,21 +198,25 @@ class FastLaunch:
         context is reused while its arrays are the same objects (setting an array argument costs
         ~10 us, a launch's kernel ~50 us for a few hundred individuals), and only the ints that
         changed are set anew (the context keeps the others). The held references keep those arrays'
-        memory in place (numpy refuses to resize them)."""
-        arrays = tuple([args[i] for i in self._arrays])
+        memory in place (numpy refuses to resize them). Written for the reused case: a launch's
+        Python was half of an empty launch's time."""
         context = self._last_context
-        if context is None or not all(map(operator.is_, arrays, self._context_arrays)):
+        if context is None or any([args[i] is not held for i, held in zip(self._arrays, self._context_arrays)]):
+            arrays = tuple([args[i] for i in self._arrays])
             context = self._fast[0].make_launch_context()
             for index, value in zip(self._arrays, arrays):
                 context.set_arg_external_array_with_shape((index,), value.ctypes.data, value.nbytes, value.shape, 0)
             self._last_context, self._context_arrays = context, arrays
             self._context_ints = [None] * len(self._int_keys)
         held = self._context_ints
-        for k, (key, index) in enumerate(self._int_keys):
-            value = int(args[index])
+        k = 0
+        for key, index in self._int_keys:
+            value = args[index]
             if held[k] != value:
+                value = int(value)
                 context.set_arg_int(key, value)
                 held[k] = value
+            k += 1
         return context
 
 

@@ -1,0 +1,91 @@
+"""The tasks' fused steps (envs.compiled) against the hooks they stand for, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import envs
+from envs import compiled
+from envs.task import Task, task_class
+
+FUSED = ["HalfCheetah-v5", "Swimmer-v5"]
+
+
+def _pair(task_id: str, n: int, **kwargs):
+    """Two pools without info: one takes the task's fused step, the other its hooks."""
+    fused = envs.make_pool(task_id, n, threads=2, info=False, **kwargs)
+    hooks = envs.make_pool(task_id, n, threads=2, info=False, **kwargs)
+    assert fused.task._fused_step is not None
+    hooks.task._fused_step = None  # an instance attribute over the class's: the pool calls the hooks
+    return fused, hooks
+
+
+@pytest.mark.parametrize("task_id", FUSED)
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("kwargs", [{}, {"forward_reward_weight": 1.3, "ctrl_cost_weight": 0.37}])
+def test_fused_step_gives_the_hooks_bits(task_id, dtype, kwargs):
+    rng = np.random.default_rng()
+    n, steps = 6, 40
+    seeds = rng.integers(0, 2**31, n)
+    fused, hooks = _pair(task_id, n, **kwargs)
+    with fused, hooks:
+        assert fused.reset(seeds).tobytes() == hooks.reset(seeds).tobytes()
+        for k in range(steps):
+            actions = rng.uniform(-1.2, 1.2, (n, fused.act_dim)).astype(dtype)
+            ids = [1, 4] if k % 7 == 3 else None  # a subset takes the hooks in both
+            if ids is not None:
+                actions = actions[ids]
+            for a, b in zip(fused.step(actions, ids), hooks.step(actions, ids)):
+                assert a.tobytes() == b.tobytes(), (task_id, k)
+            assert fused.sims.qpos.tobytes() == hooks.sims.qpos.tobytes()
+
+
+@pytest.mark.parametrize("task_id", FUSED)
+def test_fused_step_with_the_root_position_in_the_observation(task_id):
+    rng = np.random.default_rng()
+    fused, hooks = _pair(task_id, 4, exclude_current_positions_from_observation=False)
+    with fused, hooks:
+        fused.reset([1, 2, 3, 4])
+        hooks.reset([1, 2, 3, 4])
+        for _ in range(10):
+            actions = rng.uniform(-1, 1, (4, fused.act_dim)).astype(np.float32)
+            for a, b in zip(fused.step(actions), hooks.step(actions)):
+                assert a.tobytes() == b.tobytes()
+
+
+def test_a_subclass_does_not_inherit_a_fused_step():
+    # its hooks may differ (the pendulum cheetah's observation, the velocity cheetah's reward)
+    for task_id in ("han/PendulumCheetah-v0", "han/VelocityCheetah-v0"):
+        cls = task_class(task_id)
+        assert issubclass(cls, task_class("HalfCheetah-v5")) and cls._fused_step is None
+    assert Task._fused_step is None
+
+
+def test_locomotion_step_declines_actions_of_eight_or_more():
+    # numpy sums rows of 8 or more pairwise: the fused step leaves those to the hooks, untouched
+    assert (
+        compiled.locomotion_step(
+            None,
+            np.zeros((3, 8), np.float32),
+            None,
+            None,
+            None,
+            skip=0,
+            x_column=0,
+            frame_skip=1,
+            forward_weight=1.0,
+            ctrl_weight=0.1,
+        )
+        is None
+    )
+
+
+def test_all_finite():
+    rng = np.random.default_rng()
+    values = rng.standard_normal((9, 5)).astype(np.float32)
+    assert compiled.all_finite(values)
+    for bad in (np.nan, np.inf, -np.inf):
+        broken = values.copy()
+        broken[int(rng.integers(9)), int(rng.integers(5))] = bad
+        assert not compiled.all_finite(broken)
