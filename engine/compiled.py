@@ -9,17 +9,17 @@ checks each against that numpy code on fresh random inputs, non-finite ones incl
 compiles without fast-math: no fused multiply-adds, no reassociation; Taichi's kernels could not
 stand in, as Taichi compiles every kernel of a process with fast-math.
 
-Compiled on first call for each argument type and cached on disk (numba's `cache=True`).
+Compiled on first call for each argument type and cached on disk (numba's `cache=True`); numba
+itself is imported at the first call (`envs.compiled.lazy_njit`).
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-__all__ = ["accumulate_deviations", "clip_in_place", "normalize_into"]
+from envs.compiled import lazy_njit as _jit
 
-_jit = numba.njit(cache=True, nogil=False)
+__all__ = ["accumulate_deviations", "clip_in_place", "normalize_into"]
 
 
 @_jit

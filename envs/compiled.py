@@ -9,12 +9,41 @@ numpy path on fresh random states and actions). See `engine.compiled` for why th
 
 from __future__ import annotations
 
-import numba
+import functools
+import sys
+import threading
+
 import numpy as np
 
-__all__ = ["all_finite", "begin_locomotion_step", "end_locomotion_step", "locomotion_step"]
+__all__ = ["all_finite", "begin_locomotion_step", "end_locomotion_step", "lazy_njit", "locomotion_step"]
 
-_jit = numba.njit(cache=True, nogil=False)
+_compile_lock = threading.Lock()
+
+
+def lazy_njit(fn):
+    """`numba.njit(cache=True)(fn)`, made at fn's first call. numba's import and first dispatch
+    (~1.5 s and ~150 MB of RSS here, once per process) are then paid by the processes that step a
+    pool, not by every one that imports the package (`--help`, a config error's one-line message).
+    The module's global is replaced by the compiled function, so later calls through the module go
+    to numba's dispatcher directly."""
+    module = sys.modules[fn.__module__]
+    name = fn.__name__
+
+    @functools.wraps(fn)
+    def first_call(*args):
+        with _compile_lock:  # two lanes' first steps may come at once
+            compiled = getattr(module, name)
+            if compiled is first_call:
+                import numba
+
+                compiled = numba.njit(cache=True)(fn)
+                setattr(module, name, compiled)
+        return compiled(*args)
+
+    return first_call
+
+
+_jit = lazy_njit
 
 
 @_jit
@@ -65,29 +94,29 @@ def end_locomotion_step(
         terminated[i] = False
 
 
-def locomotion_step(
-    sims, actions, obs, reward, terminated, *, skip, x_column, frame_skip, forward_weight, ctrl_weight
-) -> np.ndarray | None:
+def locomotion_step(task, skip, sims, actions, obs, reward, terminated) -> np.ndarray | None:
     """A whole control step of every simulation of a locomotion task whose reward is
-    forward_weight * x velocity - ctrl_weight * sum(action**2) and which never terminates
-    (HalfCheetah, Swimmer): the `Task._fused_step` of such tasks. Returns the ids in which MuJoCo
-    raised, or None, having done nothing, where the actions are too wide for the sum's order
-    (numpy sums rows of 8 or more pairwise)."""
+    forward_reward_weight * x velocity - ctrl_cost_weight * sum(action**2) (its config's weights)
+    and which never terminates, its observation qpos[skip:] then qvel (HalfCheetah, Swimmer): the
+    `Task._fused_step` of such tasks. Returns the ids in which MuJoCo raised, or None, having done
+    nothing, where the actions are too wide for the sum's order (numpy sums rows of 8 or more
+    pairwise)."""
     if not 0 < actions.shape[1] < 8:
         return None
+    config, frame_skip = task.config, task.frame_skip
     x_before = np.empty(len(actions))
-    begin_locomotion_step(actions, sims.ctrl, sims.qpos, x_column, x_before)
+    begin_locomotion_step(actions, sims.ctrl, sims.qpos, 0, x_before)
     failed = sims.step(None, frame_skip)
     dt = sims.timestep * frame_skip  # as Task._velocity divides
     end_locomotion_step(
         sims.qpos,
         sims.qvel,
         skip,
-        x_column,
+        0,
         x_before,
         dt,
-        forward_weight,
-        actions.dtype.type(ctrl_weight),  # the cost is computed in the actions' dtype
+        config.forward_reward_weight,
+        actions.dtype.type(config.ctrl_cost_weight),  # the cost is computed in the actions' dtype
         actions,
         obs,
         reward,

@@ -114,19 +114,8 @@ class HalfCheetah(Task):
         return frame.qpos[:, 0].copy()
 
     def _fused_step(self, sims, actions, obs, reward, terminated):
-        c = self.config
-        return compiled.locomotion_step(
-            sims,
-            actions,
-            obs,
-            reward,
-            terminated,
-            skip=int(c.exclude_current_positions_from_observation),
-            x_column=0,
-            frame_skip=self.frame_skip,
-            forward_weight=c.forward_reward_weight,
-            ctrl_weight=c.ctrl_cost_weight,
-        )
+        skip = int(self.config.exclude_current_positions_from_observation)
+        return compiled.locomotion_step(self, skip, sims, actions, obs, reward, terminated)
 
     def _get_obs(self, frame: Frame, out: np.ndarray) -> np.ndarray:
         skip = int(self.config.exclude_current_positions_from_observation)

@@ -332,9 +332,9 @@ def record_evaluation(
     for lane, record, clock in zip(lanes, records, clocks):
         pool_step = clocked(lane.pool.step, clock, "pool")
 
-        def step(actions, ids=None, _step=pool_step, _record=record):
+        def step(actions, ids=None, out=None, _step=pool_step, _record=record):
             _record.append((np.array(actions, np.float32), None if ids is None else np.array(ids)))
-            return _step(actions, ids)
+            return _step(actions, ids, out)
 
         def run(*args, _run=lane.run, _clock=clock, **kwargs):
             by_thread[threading.get_ident()] = _clock

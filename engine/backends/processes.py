@@ -2,9 +2,10 @@
 
 In one process everything but MuJoCo's stepping holds the GIL (the policy kernels' launches, numpy,
 the rollout's bookkeeping), so once the lanes' GIL-held time adds up to one core more threads stop
-helping: `run.py bench` measures that share per task (HalfCheetah ~8 % of a lane's CPU, i.e. ~12
-busy lanes). Past that the local backend splits each shard's individuals over several processes,
-each an `Evaluator` over a contiguous block with `threads / processes` lanes of its own.
+helping: `run.py bench` measures that share per task (HalfCheetah and Go1 ~4 % of a lane's CPU
+since the compiled bookkeeping, i.e. ~25 busy lanes; Ant ~9 %, ~11). Past that the local backend
+splits each shard's individuals over several processes, each an `Evaluator` over a contiguous
+block with `threads / processes` lanes of its own.
 
 A block returns its rollouts per simulation, not reduced (`engine.evaluate.SimulationResults`); the
 driver joins the blocks in order and reduces them once, exactly as one evaluator reduces its lanes,
@@ -27,9 +28,9 @@ import numpy as np
 from engine import config as cfg
 from engine.evaluate import SimulationResults
 
-#: Lanes one process runs before its GIL, not its cores, sets the pace: below the ~12 that the
-#: bench measures for HalfCheetah (8 % of a lane's time holds the GIL) and the ~9 of Go1, so that
-#: a process's lanes seldom wait for each other.
+#: Lanes one process runs before its GIL, not its cores, sets the pace: below the ~11 that the
+#: bench measures for Ant (9 % of a lane's time holds the GIL; HalfCheetah and Go1 ~4 %, ~25), so
+#: that a process's lanes seldom wait for each other.
 LANES_PER_PROCESS = 8
 
 

@@ -64,21 +64,7 @@ def test_a_subclass_does_not_inherit_a_fused_step():
 
 def test_locomotion_step_declines_actions_of_eight_or_more():
     # numpy sums rows of 8 or more pairwise: the fused step leaves those to the hooks, untouched
-    assert (
-        compiled.locomotion_step(
-            None,
-            np.zeros((3, 8), np.float32),
-            None,
-            None,
-            None,
-            skip=0,
-            x_column=0,
-            frame_skip=1,
-            forward_weight=1.0,
-            ctrl_weight=0.1,
-        )
-        is None
-    )
+    assert compiled.locomotion_step(None, 0, None, np.zeros((3, 8), np.float32), None, None, None) is None
 
 
 def test_all_finite():
