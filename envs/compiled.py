@@ -22,7 +22,7 @@ _compile_lock = threading.Lock()
 
 def lazy_njit(fn):
     """`numba.njit(cache=True)(fn)`, made at fn's first call. numba's import and first dispatch
-    (~1.5 s and ~150 MB of RSS here, once per process) are then paid by the processes that step a
+    (~1-1.5 s and ~150 MB of RSS here, once per process) are then paid by the processes that step a
     pool, not by every one that imports the package (`--help`, a config error's one-line message).
     The module's global is replaced by the compiled function, so later calls through the module go
     to numba's dispatcher directly."""
