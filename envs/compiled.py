@@ -58,23 +58,23 @@ def all_finite(values) -> bool:
 
 
 @_jit
-def begin_locomotion_step(actions, ctrl, qpos, x_column, x_before) -> None:
-    """ctrl = actions (in ctrl's dtype) and x_before = qpos[:, x_column]: what a locomotion task
-    sets and keeps before the physics step."""
+def begin_locomotion_step(actions, ctrl, qpos, x_before) -> None:
+    """ctrl = actions (in ctrl's dtype) and x_before = qpos[:, 0] (the root's x): what a locomotion
+    task sets and keeps before the physics step."""
     n, m = actions.shape
     for i in range(n):
         for k in range(m):
             ctrl[i, k] = actions[i, k]
-        x_before[i] = qpos[i, x_column]
+        x_before[i] = qpos[i, 0]
 
 
 @_jit
 def end_locomotion_step(
-    qpos, qvel, skip, x_column, x_before, dt, forward_weight, ctrl_weight, actions, obs, reward, terminated
+    qpos, qvel, skip, x_before, dt, forward_weight, ctrl_weight, actions, obs, reward, terminated
 ) -> None:
     """After the physics step, for every simulation: obs = (qpos[skip:], qvel) in its first
     columns (`state_observation`), and the reward of a task that never terminates
-    (`locomotion_reward`): forward_weight * (qpos[x_column] - x_before) / dt - ctrl_weight *
+    (`locomotion_reward`): forward_weight * (qpos[0] - x_before) / dt - ctrl_weight *
     sum(action**2), the cost in the actions' dtype (ctrl_weight given in it) summed left to right,
     as numpy sums a row of fewer than 8; terminated = False."""
     n, nq = qpos.shape
@@ -86,7 +86,7 @@ def end_locomotion_step(
             obs[i, j] = qpos[i, skip + j]
         for j in range(nv):
             obs[i, width + j] = qvel[i, j]
-        forward = forward_weight * ((qpos[i, x_column] - x_before[i]) / dt)
+        forward = forward_weight * ((qpos[i, 0] - x_before[i]) / dt)
         cost = actions[i, 0] * actions[i, 0]
         for k in range(1, m):
             cost = cost + actions[i, k] * actions[i, k]
@@ -105,14 +105,13 @@ def locomotion_step(task, skip, sims, actions, obs, reward, terminated) -> np.nd
         return None
     config, frame_skip = task.config, task.frame_skip
     x_before = np.empty(len(actions))
-    begin_locomotion_step(actions, sims.ctrl, sims.qpos, 0, x_before)
+    begin_locomotion_step(actions, sims.ctrl, sims.qpos, x_before)
     failed = sims.step(None, frame_skip)
     dt = sims.timestep * frame_skip  # as Task._velocity divides
     end_locomotion_step(
         sims.qpos,
         sims.qvel,
         skip,
-        0,
         x_before,
         dt,
         config.forward_reward_weight,
