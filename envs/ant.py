@@ -7,6 +7,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
+from . import compiled
 from .gymnasium_terms import locomotion_reward, state_observation, xy_position_info
 from .task import Frame, Task, document_spaces, register_task
 
@@ -117,6 +118,9 @@ class Ant(Task):
 
     def before_step(self, frame: Frame):
         return frame.xpos[:, self._main_body, :2].copy()
+
+    def _fused_step(self, sims, actions, obs, reward, terminated):
+        return compiled.ant_step(self, sims, actions, obs, reward, terminated)
 
     def _contact_forces(self, frame: Frame) -> np.ndarray:
         low, high = self.config.contact_force_range

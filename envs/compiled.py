@@ -15,32 +15,47 @@ import threading
 
 import numpy as np
 
-__all__ = ["all_finite", "begin_locomotion_step", "end_locomotion_step", "lazy_njit", "locomotion_step"]
+__all__ = [
+    "all_finite",
+    "ant_step",
+    "begin_locomotion_step",
+    "end_ant_step",
+    "end_locomotion_step",
+    "lazy_njit",
+    "locomotion_step",
+    "pairwise_sum",
+]
 
 _compile_lock = threading.Lock()
 
 
 def lazy_njit(fn):
-    """`numba.njit(cache=True)(fn)`, made at fn's first call. numba's import and first dispatch
-    (~1-1.5 s and ~150 MB of RSS here, once per process) are then paid by the processes that step a
-    pool, not by every one that imports the package (`--help`, a config error's one-line message).
-    The module's global is replaced by the compiled function, so later calls through the module go
-    to numba's dispatcher directly."""
+    """`numba.njit(cache=True)(fn)`, made at the first call of any such function of fn's module.
+    numba's import and first dispatch (~1-1.5 s and ~150 MB of RSS here, once per process) are then
+    paid by the processes that step a pool, not by every one that imports the package (`--help`, a
+    config error's one-line message). The module's globals are all replaced by their compiled
+    functions at once, so that one compiled function can call another (numba resolves a call by
+    the global's value when it compiles), and later calls through the module go to numba's
+    dispatcher directly."""
     module = sys.modules[fn.__module__]
-    name = fn.__name__
+    _lazy.setdefault(module.__name__, []).append(fn)
 
     @functools.wraps(fn)
     def first_call(*args):
         with _compile_lock:  # two lanes' first steps may come at once
-            compiled = getattr(module, name)
-            if compiled is first_call:
+            pending = _lazy.pop(module.__name__, [])
+            if pending:
                 import numba
 
-                compiled = numba.njit(cache=True)(fn)
-                setattr(module, name, compiled)
-        return compiled(*args)
+                for each in pending:
+                    setattr(module, each.__name__, numba.njit(cache=True)(each))
+        return getattr(module, fn.__name__)(*args)
 
     return first_call
+
+
+#: per module, the functions lazy_njit has not compiled yet
+_lazy: dict[str, list] = {}
 
 
 _jit = lazy_njit
@@ -116,6 +131,181 @@ def locomotion_step(task, skip, sims, actions, obs, reward, terminated) -> np.nd
         dt,
         config.forward_reward_weight,
         actions.dtype.type(config.ctrl_cost_weight),  # the cost is computed in the actions' dtype
+        actions,
+        obs,
+        reward,
+        terminated,
+    )
+    return failed
+
+
+#: the longest row `pairwise_sum` sums as numpy does (numpy's PW_BLOCKSIZE)
+PAIRWISE_MAX = 128
+
+
+@_jit
+def pairwise_sum(values, start, count):
+    """values[start:start + count], 0 < count <= PAIRWISE_MAX, summed as numpy's add reduction sums
+    a contiguous row (its pairwise summation): rows of fewer than 8 left to right, longer ones in
+    eight running sums, one per position modulo 8, combined as ((0+1)+(2+3))+((4+5)+(6+7)), then
+    the remainder one after the other. (numpy sums longer rows as two halves; a recursive loop
+    crashes when numba loads it from its cache, so callers leave those rows to numpy.)"""
+    if count < 8:
+        total = values[start]
+        for i in range(1, count):
+            total += values[start + i]
+        return total
+    r0, r1, r2, r3 = values[start], values[start + 1], values[start + 2], values[start + 3]
+    r4, r5, r6, r7 = values[start + 4], values[start + 5], values[start + 6], values[start + 7]
+    i = 8
+    whole = count - count % 8
+    while i < whole:
+        k = start + i
+        r0 += values[k]
+        r1 += values[k + 1]
+        r2 += values[k + 2]
+        r3 += values[k + 3]
+        r4 += values[k + 4]
+        r5 += values[k + 5]
+        r6 += values[k + 6]
+        r7 += values[k + 7]
+        i += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < count:
+        total += values[start + i]
+        i += 1
+    return total
+
+
+@_jit
+def _clip(x, low, high):
+    """np.clip of one float: NaN stays NaN, as numpy's clip loop does."""
+    if not np.isnan(x):
+        x = x if x > low else low
+    if not np.isnan(x):
+        x = x if x < high else high
+    return x
+
+
+@_jit
+def end_ant_step(
+    qpos,
+    qvel,
+    xpos,
+    cfrc_ext,
+    main_body,
+    skip,
+    x_before,
+    dt,
+    forward_weight,
+    ctrl_weight,
+    contact_weight,
+    contact_low,
+    contact_high,
+    healthy_reward,
+    z_low,
+    z_high,
+    terminate_when_unhealthy,
+    include_contact_forces,
+    actions,
+    obs,
+    reward,
+    terminated,
+):
+    """After the physics step, for every simulation: Ant's observation (`state_observation`, then
+    the clipped cfrc_ext of bodies 1.. where included) and reward as `Ant._get_reward` and
+    `locomotion_reward` compute them: forward_weight * (xpos[main_body, 0] - x_before) / dt (the
+    product skipped at weight 1, as there) + healthy * healthy_reward - (ctrl_weight *
+    sum(action**2) in the actions' dtype + contact_weight * sum(clip(cfrc_ext)**2)), both sums
+    numpy's pairwise ones over the row; healthy = finite state and z_low <= qpos[2] <= z_high."""
+    n, nq = qpos.shape
+    nv = qvel.shape[1]
+    m = actions.shape[1]
+    nbody = cfrc_ext.shape[1]
+    width = nq - skip
+    forces = nbody * 6
+    squares = np.empty(max(forces, 1))
+    action_squares = np.empty(m, actions.dtype)
+    contact_columns = obs.shape[1] - (nbody - 1) * 6
+    for i in range(n):
+        for j in range(width):
+            obs[i, j] = qpos[i, skip + j]
+        for j in range(nv):
+            obs[i, width + j] = qvel[i, j]
+        finite = True
+        for j in range(nq):
+            if not np.isfinite(qpos[i, j]):
+                finite = False
+        for j in range(nv):
+            if not np.isfinite(qvel[i, j]):
+                finite = False
+        z = qpos[i, 2]
+        healthy = finite and z_low <= z and z <= z_high
+        for b in range(nbody):
+            for k in range(6):
+                clipped = _clip(cfrc_ext[i, b, k], contact_low, contact_high)
+                squares[b * 6 + k] = clipped * clipped
+                if include_contact_forces and b > 0:
+                    obs[i, contact_columns + (b - 1) * 6 + k] = clipped
+        if contact_weight != 0:
+            contact_cost = contact_weight * pairwise_sum(squares, 0, forces)
+        else:
+            contact_cost = 0.0
+        for k in range(m):
+            action_squares[k] = actions[i, k] * actions[i, k]
+        ctrl_cost = ctrl_weight * pairwise_sum(action_squares, 0, m)
+        x_velocity = (xpos[i, main_body, 0] - x_before[i]) / dt
+        forward = x_velocity if forward_weight == 1.0 else forward_weight * x_velocity
+        survive = (1.0 if healthy else 0.0) * healthy_reward
+        reward[i] = (forward + survive) - (np.float64(ctrl_cost) + contact_cost)
+        terminated[i] = terminate_when_unhealthy and not healthy
+
+
+@_jit
+def _begin_ant_step(actions, ctrl, xpos, main_body, x_before) -> None:
+    n, m = actions.shape
+    for i in range(n):
+        for k in range(m):
+            ctrl[i, k] = actions[i, k]
+        x_before[i] = xpos[i, main_body, 0]
+
+
+def ant_step(task, sims, actions, obs, reward, terminated) -> np.ndarray | None:
+    """A whole control step of every simulation of Ant-v5 (`Ant._fused_step`): ctrl, the main
+    body's x before, the physics, then `end_ant_step`. Returns the ids in which MuJoCo raised, or
+    None, having done nothing, where a row to sum is longer than `PAIRWISE_MAX` (a model of more
+    than 21 bodies)."""
+    if actions.shape[1] > PAIRWISE_MAX or sims.model.nbody * 6 > PAIRWISE_MAX:
+        return None
+    config, frame_skip, main_body = task.config, task.frame_skip, task._main_body
+    x_before = np.empty(len(actions))
+    xpos = sims.array("xpos")
+    _begin_ant_step(actions, sims.ctrl, xpos, main_body, x_before)
+    failed = sims.step(None, frame_skip)
+    low, high = config.contact_force_range
+    z_low, z_high = config.healthy_z_range
+    # cfrc_ext is bound only where the task needs mj_rnePostConstraint; else its weight is 0 and
+    # it is not in the observation, so any finite stand-in gives the same numbers
+    cfrc_ext = sims.array("cfrc_ext") if task.needs_rne_post_constraint else np.zeros((len(actions), 1, 6))
+    end_ant_step(
+        sims.qpos,
+        sims.qvel,
+        sims.array("xpos"),  # the arrays after the step (the one-MjData path pulls new values)
+        cfrc_ext,
+        main_body,
+        2 * int(config.exclude_current_positions_from_observation),
+        x_before,
+        sims.timestep * frame_skip,  # as Task._velocity divides
+        float(config.forward_reward_weight),
+        actions.dtype.type(config.ctrl_cost_weight),  # the cost is computed in the actions' dtype
+        float(config.contact_cost_weight),
+        float(low),
+        float(high),
+        float(config.healthy_reward),
+        float(z_low),
+        float(z_high),
+        bool(config.terminate_when_unhealthy),
+        bool(config.include_cfrc_ext_in_observation),
         actions,
         obs,
         reward,

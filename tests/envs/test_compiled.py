@@ -9,7 +9,7 @@ import envs
 from envs import compiled
 from envs.task import Task, task_class
 
-FUSED = ["HalfCheetah-v5", "Swimmer-v5"]
+FUSED = ["HalfCheetah-v5", "Swimmer-v5", "Ant-v5"]
 
 
 def _pair(task_id: str, n: int, **kwargs):
@@ -25,6 +25,9 @@ def _pair(task_id: str, n: int, **kwargs):
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("kwargs", [{}, {"forward_reward_weight": 1.3, "ctrl_cost_weight": 0.37}])
 def test_fused_step_gives_the_hooks_bits(task_id, dtype, kwargs):
+    if task_id == "Ant-v5" and kwargs:  # Ant's own terms too, and the paper's settings
+        ant_terms = {"contact_cost_weight": 1e-4, "healthy_reward": 0.7, "include_cfrc_ext_in_observation": False}
+        kwargs = {**kwargs, **ant_terms}
     rng = np.random.default_rng()
     n, steps = 6, 40
     seeds = rng.integers(0, 2**31, n)
@@ -75,3 +78,44 @@ def test_all_finite():
         broken = values.copy()
         broken[int(rng.integers(9)), int(rng.integers(5))] = bad
         assert not compiled.all_finite(broken)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"contact_cost_weight": 0.0, "include_cfrc_ext_in_observation": False},  # the batch path: no cfrc_ext
+        {"terminate_when_unhealthy": False, "healthy_z_range": (0.45, 0.8), "contact_force_range": (-0.3, 0.5)},
+        {"main_body": "torso", "exclude_current_positions_from_observation": False},
+    ],
+)
+def test_ant_fused_step_with_other_settings(kwargs):
+    # random actions leave the healthy range and exceed the clip bounds within a few dozen steps
+    rng = np.random.default_rng()
+    fused, hooks = _pair("Ant-v5", 5, **kwargs)
+    low, high = fused.task.config.healthy_z_range
+    with fused, hooks:
+        seeds = rng.integers(0, 2**31, 5)
+        fused.reset(seeds)
+        hooks.reset(seeds)
+        unhealthy = 0
+        for _ in range(60):
+            actions = rng.uniform(-1, 1, (5, fused.act_dim)).astype(np.float32)
+            for x, y in zip(fused.step(actions), hooks.step(actions)):
+                assert x.tobytes() == y.tobytes()
+            z = fused.sims.qpos[:, 2]
+            unhealthy += int(((z < low) | (z > high)).sum())
+        assert fused.sims.qpos.tobytes() == hooks.sims.qpos.tobytes()
+        if not fused.task.config.terminate_when_unhealthy:
+            assert unhealthy > 0  # the survive term was 0 on some steps
+
+
+def test_pairwise_sum_is_numpys_row_sum():
+    rng = np.random.default_rng()
+    for dtype in (np.float32, np.float64):
+        for count in range(1, compiled.PAIRWISE_MAX + 1):
+            row = (rng.standard_normal(count) * rng.uniform(0.1, 100)).astype(dtype)
+            offset = int(rng.integers(0, 5))
+            padded = np.concatenate([rng.standard_normal(offset).astype(dtype), row])
+            expected = np.add.reduce(np.stack([row, row]), axis=1)[0]
+            got = np.asarray(compiled.pairwise_sum(padded, offset, count), dtype)
+            assert got.tobytes() == expected.tobytes(), (dtype, count)
