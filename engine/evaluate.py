@@ -15,10 +15,11 @@ With several lanes of at least `HELPER_MIN_SIMS` simulations, each lane's `mujoc
 steps them on `PHYSICS_THREADS` native threads, the lane's own and a helper: a core that one lane
 leaves idle (waiting for the GIL, or done with its rollout while another lane still runs) then
 steps another lane's physics. Smaller lanes keep one thread (the batch's hand-off between its
-threads every step costs more than it fills), and so does the one-MjData-per-simulation path (a
-task that needs `mj_rnePostConstraint`), whose helpers would be Python threads contending for the
-GIL. Per step a lane does a fixed handful of numpy calls on preallocated buffers (no per-step
-allocation of population-sized arrays).
+threads every step costs more than it fills). On the one-MjData-per-simulation path (a task that
+needs `mj_rnePostConstraint`) each lane steps its own simulations, and a lane's thread that has
+finished steps chunks of the others' (`envs.simulators.IdleThreads`): where episodes end early
+("stop"), the lanes finish unevenly. Per step a lane does a fixed handful of numpy calls on
+preallocated buffers (no per-step allocation of population-sized arrays).
 
 Every number of a simulation depends only on that simulation (the batch and the kernels compute
 each simulation and individual alone), so returns and fitness are bit-identical at any thread
@@ -42,6 +43,7 @@ from engine import config as cfg
 from engine.normalization import RunningNorm
 from engine.policies import build_policy
 from engine.rollout import Rollout, StepSettings
+from envs.simulators import IdleThreads
 
 _ENV_STREAM, _WEIGHT_STREAM = 0, 1
 
@@ -313,6 +315,11 @@ class Evaluator:
         self._executor = (
             ThreadPoolExecutor(len(self.lanes) - 1, thread_name_prefix="han-lane") if len(self.lanes) > 1 else None
         )
+        # on the one-MjData path a lane that has finished steps the others' simulations (a batch's
+        # native threads balance its own work instead)
+        idle = IdleThreads()
+        shared = [lane.pool.sims.share_idle_threads(idle) for lane in self.lanes] if len(self.lanes) > 1 else []
+        self._idle = idle if any(shared) else None
 
     def close(self) -> None:
         executor = getattr(self, "_executor", None)
@@ -371,7 +378,18 @@ class Evaluator:
         return self._results()
 
     def _in_lanes(self, work: Callable, lane_args: list) -> list:
-        """work(lane, its args) in every lane at once (lane 0 in the caller's thread); their results."""
+        """work(lane, its args) in every lane at once (lane 0 in the caller's thread); their results.
+        With `IdleThreads`, a lane's thread that has finished steps chunks of the others' physics."""
+        idle = self._idle
+        if idle is not None:
+            idle.start(len(self.lanes))
+
+            def work(lane, args, _work=work):
+                try:
+                    return _work(lane, args)
+                finally:
+                    idle.finish_and_help()
+
         futures = [self._executor.submit(work, lane, args) for lane, args in zip(self.lanes[1:], lane_args[1:])]
         try:
             first = work(self.lanes[0], lane_args[0])

@@ -4,7 +4,8 @@ Backends: `mujoco.batch.Batch` (native threads; bit-identical to one MjData per 
 task needs `mj_rnePostConstraint` after the step (Ant's contact forces), which the batch cannot run;
 then one MjData per simulation, stepped by `threads` Python threads, one contiguous chunk of
 simulations per thread (mj_step releases the GIL). Tasks see either through the `Simulations`
-interface.
+interface. Several one-MjData backends (an evaluator's lanes) can share an `IdleThreads`: a thread
+whose own work has ended then steps chunks of the others' simulations instead of waiting.
 
 Process settings, made when this module is imported: MuJoCo's MUJOCO_LOG.TXT is turned off
 (MjLogConfig.logto_file; warnings still reach the console once per simulation, as MuJoCo prints
@@ -18,6 +19,7 @@ import ctypes
 import functools
 import glob
 import os
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
@@ -28,6 +30,7 @@ import numpy as np
 __all__ = [
     "BatchSimulations",
     "DataSimulations",
+    "IdleThreads",
     "Simulations",
     "resolve_threads",
     "silence_mujoco_log_file",
@@ -136,6 +139,11 @@ class Simulations:
         counter changed at all (the usual step: one cheap comparison instead of two row sums)."""
         return None
 
+    def share_idle_threads(self, idle: IdleThreads) -> bool:
+        """Let the threads of `idle` step these simulations while their own work is done; False
+        where the backend cannot use them (the batch's native threads balance its own work)."""
+        return False
+
     def close(self) -> None:
         pass
 
@@ -190,6 +198,95 @@ class BatchSimulations(Simulations):
         return now.sum(axis=1) > before.sum(axis=1)
 
 
+class _SharedCall:
+    """One call's simulations in chunks, which the calling thread and idle threads take in turn."""
+
+    def __init__(self, chunks: list[np.ndarray], run_chunk: Callable[[np.ndarray], None]):
+        self.chunks = chunks
+        self.run_chunk = run_chunk
+        self.unfinished = len(chunks)
+        self.error: BaseException | None = None
+
+
+class IdleThreads:
+    """Threads that have finished their own part of a joint piece of work (an evaluation's lanes)
+    and step chunks of the others' one-MjData simulations until every part has ended.
+
+    Without it a lane whose episodes ended early leaves its core idle while the others still step
+    theirs. The owner calls `start(parts)` before the parts run and each part's thread
+    `finish_and_help()` when its part returns (also when it raised); a `DataSimulations` sharing
+    this object (`share_idle_threads`) splits a call into chunks for whoever waits there, and runs
+    it alone, as before, while nobody does. Which thread steps a simulation changes none of its
+    numbers (each MjData is stepped alone).
+    """
+
+    #: Chunks per taking thread: a call ends with the last chunk, so finer chunks end it more
+    #: evenly, at one lock round per chunk (~10 us against ~0.3 ms of an Ant's step).
+    CHUNKS_PER_THREAD = 8
+
+    def __init__(self):
+        self._cond = threading.Condition(threading.Lock())
+        self._calls: list[_SharedCall] = []
+        self._running = 0
+        #: threads waiting for chunks; read without the lock by callers (a stale read only means
+        #: one call runs alone or waits for no one)
+        self.waiting = 0
+
+    def start(self, parts: int) -> None:
+        with self._cond:
+            self._running = parts
+
+    def finish_and_help(self) -> None:
+        """Mark this thread's part finished, then step others' chunks until every part has."""
+        cond = self._cond
+        with cond:
+            self._running -= 1
+            if self._running <= 0:
+                cond.notify_all()
+                return
+            self.waiting += 1
+            try:
+                while self._running > 0:
+                    call = next((c for c in self._calls if c.chunks), None)
+                    if call is None:
+                        cond.wait()
+                    else:
+                        self._take(call)
+            finally:
+                self.waiting -= 1
+
+    def run(self, chunks: list[np.ndarray], run_chunk: Callable[[np.ndarray], None]) -> None:
+        """run_chunk(c) for every chunk, here and in the waiting threads; returns when all ran."""
+        call = _SharedCall(chunks, run_chunk)
+        cond = self._cond
+        with cond:
+            self._calls.append(call)
+            cond.notify(self.waiting)
+            try:
+                while call.chunks:
+                    self._take(call)
+                while call.unfinished:
+                    cond.wait()
+            finally:
+                self._calls.remove(call)
+        if call.error is not None:
+            raise call.error
+
+    def _take(self, call: _SharedCall) -> None:
+        """Run one chunk of `call` outside the lock (held on entry and on return)."""
+        chunk = call.chunks.pop()
+        self._cond.release()
+        try:
+            call.run_chunk(chunk)
+        except BaseException as error:  # the caller raises it once every chunk has ended
+            call.error = error
+        finally:
+            self._cond.acquire()
+            call.unfinished -= 1
+            if call.unfinished == 0:
+                self._cond.notify_all()
+
+
 class DataSimulations(Simulations):
     """One MjData per simulation, stepped by a few Python threads, one chunk of sims each.
 
@@ -214,6 +311,7 @@ class DataSimulations(Simulations):
         self._rne_post = rne_post_constraint
         self._threads = threads
         self._executor = ThreadPoolExecutor(threads - 1) if threads > 1 else None
+        self._idle: IdleThreads | None = None
         self._arrays: dict[str, np.ndarray] = {}
         # cached per-simulation views of MjData memory, so a copy costs no attribute lookup
         self._views: dict[str, list[np.ndarray]] = {}
@@ -240,10 +338,13 @@ class DataSimulations(Simulations):
         view.flags.writeable = False  # an output: a write would be lost at the next call
         return view
 
+    def share_idle_threads(self, idle):
+        self._idle = idle
+        return True
+
     def _run(self, ids: np.ndarray | None, work: Callable[[int], None]) -> np.ndarray:
         sims = np.arange(self.num_envs) if ids is None else ids
         self._failed[sims] = False
-        chunks = [c for c in np.array_split(sims, self._threads) if len(c)]
 
         def run_chunk(chunk: np.ndarray) -> None:
             for i in chunk.tolist():
@@ -252,6 +353,13 @@ class DataSimulations(Simulations):
                 except mujoco.FatalError:
                     self._failed[i] = True
 
+        idle = self._idle
+        helpers = idle.waiting if idle is not None else 0
+        if helpers:
+            parts = min(len(sims), IdleThreads.CHUNKS_PER_THREAD * (helpers + self._threads))
+            idle.run([c for c in np.array_split(sims, parts) if len(c)], run_chunk)
+            return sims[self._failed[sims]]
+        chunks = [c for c in np.array_split(sims, self._threads) if len(c)]
         futures = [self._executor.submit(run_chunk, c) for c in chunks[1:]] if self._executor else []
         if not self._executor:
             for c in chunks[1:]:
