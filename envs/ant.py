@@ -83,9 +83,9 @@ class Ant(Task):
     torso z within healthy_z_range (closed). Terminates when unhealthy if terminate_when_unhealthy.
 
     cfrc_ext needs mj_rnePostConstraint after each step, which mujoco.batch.Batch cannot run, so
-    this task runs on one MjData per simulation (a few Python threads, a chunk each), unless
-    neither the observation nor the reward reads it (include_cfrc_ext_in_observation=False and
-    contact_cost_weight=0).
+    this task steps its simulations from Python threads (`envs.simulators.DataSimulations`: state
+    rows, one MjData per thread), unless neither the observation nor the reward reads it
+    (include_cfrc_ext_in_observation=False and contact_cost_weight=0).
     """
 
     task_id = "Ant-v5"

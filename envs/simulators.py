@@ -2,10 +2,11 @@
 
 Backends: `mujoco.batch.Batch` (native threads; bit-identical to one MjData per simulation) unless a
 task needs `mj_rnePostConstraint` after the step (Ant's contact forces), which the batch cannot run;
-then one MjData per simulation, stepped by `threads` Python threads, one contiguous chunk of
-simulations per thread (mj_step releases the GIL). Tasks see either through the `Simulations`
-interface. Several one-MjData backends (an evaluator's lanes) can share an `IdleThreads`: a thread
-whose own work has ended then steps chunks of the others' simulations instead of waiting.
+then `DataSimulations`: state rows as the batch keeps them, each stepped in an MjData of the
+stepping thread by MuJoCo's Python functions, one contiguous chunk of simulations per thread
+(mj_step releases the GIL). Tasks see either through the `Simulations` interface. Several
+`DataSimulations` (an evaluator's lanes) can share an `IdleThreads`: a thread whose own work has
+ended then steps chunks of the others' simulations instead of waiting.
 
 Process settings, made when this module is imported: MuJoCo's MUJOCO_LOG.TXT is turned off
 (MjLogConfig.logto_file; warnings still reach the console once per simulation, as MuJoCo prints
@@ -288,14 +289,25 @@ class IdleThreads:
 
 
 class DataSimulations(Simulations):
-    """One MjData per simulation, stepped by a few Python threads, one chunk of sims each.
+    """Simulations stepped by MuJoCo's C functions from Python threads, one state row each.
 
-    Used when the task needs mj_rnePostConstraint after the step, which Batch cannot run. The
-    (N, ...) arrays mirror the MjData fields: state rows are pushed into each MjData before a call
-    and everything bound is pulled back after it, inside the worker threads.
+    Used when the task needs mj_rnePostConstraint after the step, which Batch cannot run. Each
+    simulation is a row of MuJoCo's integration state (`mj_getState`, mjSTATE_INTEGRATION: time,
+    qpos, qvel, act, warm start, ctrl, applied forces, ...), which is all a step reads; qpos, qvel,
+    ctrl and time are views of the rows. A call loads a row into an MjData of the calling
+    thread's (one per thread and model), steps it, stores the row and copies the bound outputs
+    (`array`) out: bit for bit what one MjData per simulation gives, and a working set of a few
+    MjData instead of one per simulation (~7-14 % less CPU per Ant step than one MjData each,
+    whose 128 copies per lane left the caches between two steps). Outputs a call does not
+    compute (mj_forward does not run mj_rnePostConstraint) keep the simulation's own values, as
+    its own MjData would; after a reset, outputs are those of a reset MjData.
+
+    MuJoCo prints a warning the first time an MjData raises it: here once per thread's MjData
+    until the next reset, where one MjData per simulation printed it once per simulation.
     """
 
-    _STATE = ("qpos", "qvel", "ctrl")
+    #: outputs only mj_rnePostConstraint computes (mj_forward leaves them as they were)
+    _RNE_OUTPUTS = frozenset({"cacc", "cfrc_int", "cfrc_ext"})
 
     def __init__(
         self,
@@ -306,34 +318,60 @@ class DataSimulations(Simulations):
     ):
         self.num_envs = num_envs
         self.models = tuple(models)
-        self._sim_models = [self.models[i % len(self.models)] for i in range(num_envs)]
-        self._datas = [mujoco.MjData(m) for m in self._sim_models]
+        distinct = list({id(m): m for m in self.models}.values())
+        self._model_of_sim = [self.models[i % len(self.models)] for i in range(num_envs)]
+        self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        sizes = {mujoco.mj_stateSize(m, self._spec) for m in distinct}
+        if len(sizes) != 1:
+            raise ValueError(f"the models must share one state layout; their state sizes: {sorted(sizes)}")
+        model = distinct[0]
+        self._state = np.zeros((num_envs, sizes.pop()))
+        self.time = self._component(model, mujoco.mjtState.mjSTATE_TIME)[:, 0]
+        self.qpos = self._component(model, mujoco.mjtState.mjSTATE_QPOS)
+        self.qvel = self._component(model, mujoco.mjtState.mjSTATE_QVEL)
+        self.ctrl = self._component(model, mujoco.mjtState.mjSTATE_CTRL)
+        # per model: the state row and the data of a freshly reset MjData (what mj_resetData gives)
+        self._reset_datas = {id(m): mujoco.MjData(m) for m in distinct}
+        self._reset_rows = {}
+        for m in distinct:
+            row = np.empty(self._state.shape[1])
+            mujoco.mj_getState(m, self._reset_datas[id(m)], row, self._spec)
+            self._reset_rows[id(m)] = row
+        self._sims_of_model = {
+            id(m): np.array([i for i, sm in enumerate(self._model_of_sim) if sm is m], np.intp) for m in distinct
+        }
         self._rne_post = rne_post_constraint
+        # the outputs a call leaves as they were: mj_forward runs mj_rnePostConstraint itself only
+        # for the sensors that need it
+        rne_sensors = {int(t) for m in distinct for t in m.sensor_type} & _RNE_SENSORS
+        self._uncomputed = frozenset() if rne_sensors else self._RNE_OUTPUTS
         self._threads = threads
         self._executor = ThreadPoolExecutor(threads - 1) if threads > 1 else None
         self._idle: IdleThreads | None = None
-        self._arrays: dict[str, np.ndarray] = {}
-        # cached per-simulation views of MjData memory, so a copy costs no attribute lookup
-        self._views: dict[str, list[np.ndarray]] = {}
+        self._local = threading.local()  # each thread's MjData, per model
+        self._outputs: dict[str, np.ndarray] = {}
         self._failed = np.zeros(num_envs, bool)
-        for name in self._STATE:
-            self._bind(name)
-        self.qpos, self.qvel, self.ctrl = (self._arrays[n] for n in self._STATE)
-        self.time = np.zeros(num_envs)
+        self._rows = list(self._state)  # one view per row: no slicing per call
 
-    def _bind(self, name: str) -> np.ndarray:
-        if name not in self._arrays:
-            views = [np.asarray(getattr(d, name)) for d in self._datas]
-            self._views[name] = views
-            self._arrays[name] = np.stack(views)  # current values
-        return self._arrays[name]
+    def _component(self, model: mujoco.MjModel, component) -> np.ndarray:
+        """The (N, size) view of one component of the state rows."""
+        offset = sum(mujoco.mj_stateSize(model, bit) for bit in _state_bits_below(int(component)))
+        size = mujoco.mj_stateSize(model, component)
+        return self._state[:, offset : offset + size]
 
     def array(self, name: str) -> np.ndarray:
         if name in ("qpos", "qvel", "ctrl"):
-            return self._arrays[name]
+            return getattr(self, name)
         if name == "time":
             return self.time
-        out = self._bind(name)
+        out = self._outputs.get(name)
+        if out is None:
+            data = self._reset_datas[id(self.models[0])]
+            template = np.asarray(getattr(data, name))
+            out = np.empty((self.num_envs, *template.shape), template.dtype)
+            for model_id, sims in self._sims_of_model.items():  # as a reset MjData holds them
+                out[sims] = np.asarray(getattr(self._reset_datas[model_id], name))
+            self._outputs[name] = out
         view = out.view()
         view.flags.writeable = False  # an output: a write would be lost at the next call
         return view
@@ -342,23 +380,49 @@ class DataSimulations(Simulations):
         self._idle = idle
         return True
 
-    def _run(self, ids: np.ndarray | None, work: Callable[[int], None]) -> np.ndarray:
+    def _data(self, model: mujoco.MjModel) -> mujoco.MjData:
+        """The calling thread's MjData of `model`."""
+        datas = getattr(self._local, "datas", None)
+        if datas is None:
+            datas = self._local.datas = {}
+        data = datas.get(id(model))
+        if data is None:
+            data = datas[id(model)] = mujoco.MjData(model)
+        return data
+
+    def _run(self, ids: np.ndarray | None, call: Callable[[mujoco.MjModel, mujoco.MjData], None], keep) -> np.ndarray:
+        """call(model, data) for each simulation, its row loaded into `data` and stored after, and
+        the outputs copied out but those in `keep`, which are loaded in before the call."""
         sims = np.arange(self.num_envs) if ids is None else ids
         self._failed[sims] = False
+        copied = [(out, name) for name, out in self._outputs.items() if name not in keep]
+        kept = [(out, name) for name, out in self._outputs.items() if name in keep]
+        rows, models, spec, failed = self._rows, self._model_of_sim, self._spec, self._failed
+        set_state, get_state = mujoco.mj_setState, mujoco.mj_getState
 
         def run_chunk(chunk: np.ndarray) -> None:
             for i in chunk.tolist():
+                model = models[i]
+                data = self._data(model)
+                row = rows[i]
+                set_state(model, data, row, spec)
+                for out, name in kept:
+                    getattr(data, name)[...] = out[i]
                 try:
-                    work(i)
+                    call(model, data)
                 except mujoco.FatalError:
-                    self._failed[i] = True
+                    failed[i] = True  # its row and outputs keep what they held before the call
+                    continue
+                get_state(model, data, row, spec)
+                for out, name in copied:
+                    out[i] = getattr(data, name)
 
         idle = self._idle
         helpers = idle.waiting if idle is not None else 0
         if helpers:
             parts = min(len(sims), IdleThreads.CHUNKS_PER_THREAD * (helpers + self._threads))
             idle.run([c for c in np.array_split(sims, parts) if len(c)], run_chunk)
-            return sims[self._failed[sims]]
+            return sims[failed[sims]]
         chunks = [c for c in np.array_split(sims, self._threads) if len(c)]
         futures = [self._executor.submit(run_chunk, c) for c in chunks[1:]] if self._executor else []
         if not self._executor:
@@ -368,46 +432,49 @@ class DataSimulations(Simulations):
             run_chunk(chunks[0])  # the caller's thread takes a chunk too: one wake-up fewer
         for f in futures:
             f.result()
-        return sims[self._failed[sims]]
-
-    def _push(self, i: int, names: Sequence[str]) -> None:
-        for name in names:
-            self._views[name][i][...] = self._arrays[name][i]
-        self._datas[i].time = self.time[i]
-
-    def _pull(self, i: int) -> None:
-        for name, views in self._views.items():
-            self._arrays[name][i] = views[i]
-        self.time[i] = self._datas[i].time
+        return sims[failed[sims]]
 
     def reset(self, ids):
-        def work(i):
-            mujoco.mj_resetData(self._sim_models[i], self._datas[i])
-            self._pull(i)
-
-        self._run(ids, work)
+        """mj_resetData: each row and output as a reset MjData of its model holds them."""
+        for model_id, of_model in self._sims_of_model.items():
+            sims = of_model if ids is None else np.intersect1d(of_model, ids, assume_unique=True)
+            if len(sims) == 0:
+                continue
+            self._state[sims] = self._reset_rows[model_id]
+            data = self._reset_datas[model_id]
+            for name, out in self._outputs.items():
+                out[sims] = np.asarray(getattr(data, name))
 
     def forward(self, ids):
-        def work(i):
-            self._push(i, self._STATE)
-            mujoco.mj_forward(self._sim_models[i], self._datas[i])
-            self._pull(i)
-
-        return self._run(ids, work)
+        return self._run(ids, mujoco.mj_forward, self._uncomputed)
 
     def step(self, ids, nstep):
-        def work(i):
-            model, data = self._sim_models[i], self._datas[i]
-            self._push(i, self._STATE)
-            mujoco.mj_step(model, data, nstep)
-            if self._rne_post:
+        rne_post = self._rne_post
+        step = mujoco.mj_step
+
+        def call(model, data):
+            step(model, data, nstep)
+            if rne_post:
                 # as Gymnasium's MujocoEnv: cfrc_ext & co. of the state before the last substep
                 mujoco.mj_rnePostConstraint(model, data)
-            self._pull(i)
 
-        return self._run(ids, work)
+        return self._run(ids, call, () if rne_post else self._uncomputed)
 
     def close(self):
         if self._executor is not None:
             self._executor.shutdown(wait=True)
             self._executor = None
+
+
+#: sensor types for which mj_forward computes cacc, cfrc_int and cfrc_ext (mj_rnePostConstraint)
+_RNE_SENSORS = frozenset(
+    int(getattr(mujoco.mjtSensor, name))
+    for name in ("mjSENS_ACCELEROMETER", "mjSENS_FORCE", "mjSENS_TORQUE", "mjSENS_FRAMELINACC", "mjSENS_FRAMEANGACC")
+)
+
+
+def _state_bits_below(component: int) -> list[int]:
+    """The mjtState bits of mjSTATE_INTEGRATION that come before `component` in a state row
+    (rows hold the components in the order of their bits)."""
+    integration = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+    return [1 << b for b in range(component.bit_length() - 1) if integration & (1 << b)]

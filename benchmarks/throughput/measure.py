@@ -187,10 +187,16 @@ def measure_population(
                 settings.task, population, last, seeds, steps, kwargs, batch_path=True
             )
         last = settings.threads[-1]
-        counts = {
-            "random": count_physics(candidates[f"physics/{last}"]),
-            "engine": count_physics(candidates[f"replay/{last}"]),
+        # counted on pools of their own: a counter binds outputs that every later call copies out
+        counting = {
+            "random": Physics(settings.task, population, last, settings.steps, settings.seed, kwargs),
+            "engine": Replay(settings.task, population, last, seeds, steps, kwargs),
         }
+        try:
+            counts = {name: count_physics(candidate) for name, candidate in counting.items()}
+        finally:
+            for candidate in counting.values():
+                candidate.close()
         if run_slow:
             candidates["reference"] = Reference(
                 settings.task, population, settings.slow_steps, settings.seed, obs_norm, dt

@@ -154,14 +154,16 @@ class _Counters:
         self.sums = dict.fromkeys(PHYSICS_COUNTERS, 0.0)
         self.samples = 0
 
-    def add(self, sims, ids) -> None:
-        datas = getattr(sims, "_datas", None)  # the one-MjData path: scalars, read from each MjData
+    def bind(self, sims) -> None:
+        """Register the counters as outputs before the pass: both backends copy an output out
+        after the calls that follow its binding."""
         for name in PHYSICS_COUNTERS:
-            if datas is not None:
-                values = np.array([np.ravel(getattr(d, name))[0] for d in datas], float)
-            else:
-                values = sims.array(name)
-                values = values[:, 0] if values.ndim == 2 else values
+            sims.array(name)
+
+    def add(self, sims, ids) -> None:
+        for name in PHYSICS_COUNTERS:
+            values = sims.array(name)
+            values = values[:, 0] if values.ndim == 2 else values
             self.sums[name] += float(values.sum() if ids is None else values[ids].sum())
         self.samples += sims.num_envs if ids is None else len(ids)
 
@@ -172,6 +174,8 @@ class _Counters:
 def count_physics(candidate) -> dict:
     """One untimed pass of a Physics or Replay candidate with the counters read after every step."""
     counters = [_Counters() for _ in candidate.split.pools]
+    for counter, pool in zip(counters, candidate.split.pools):
+        counter.bind(pool.sims)
     candidate.run(counters)
     merged = _Counters()
     for c in counters:

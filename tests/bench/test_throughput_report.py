@@ -130,13 +130,14 @@ def test_bench_bad_threads_is_one_line_error():
     assert out.stderr.strip().startswith("error: --threads") and "Traceback" not in out.stderr
 
 
-def test_physics_counters_are_mujocos_own():
+@pytest.mark.parametrize("task_id", ["HalfCheetah-v5", "Ant-v5"])  # the batch, the one-MjData path
+def test_physics_counters_are_mujocos_own(task_id):
     """The bench's contact / constraint / solver-iteration means equal plain MjData stepping."""
     import mujoco
 
     from benchmarks.throughput.ways import ACTION_BATCHES, Physics, count_physics
 
-    physics = Physics("HalfCheetah-v5", 3, 1, 30, seed=5, kwargs={})
+    physics = Physics(task_id, 3, 1, 30, seed=5, kwargs={})
     try:
         counts = count_physics(physics)
         pool = physics.split.pools[0]
