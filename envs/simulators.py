@@ -380,15 +380,23 @@ class DataSimulations(Simulations):
         self._idle = idle
         return True
 
-    def _data(self, model: mujoco.MjModel) -> mujoco.MjData:
-        """The calling thread's MjData of `model`."""
+    def _thread_datas(self) -> dict:
+        """The calling thread's MjData per model id, each with its views of the bound outputs."""
         datas = getattr(self._local, "datas", None)
         if datas is None:
             datas = self._local.datas = {}
-        data = datas.get(id(model))
-        if data is None:
-            data = datas[id(model)] = mujoco.MjData(model)
-        return data
+        return datas
+
+    def _data(self, model: mujoco.MjModel, datas: dict) -> tuple[mujoco.MjData, dict]:
+        entry = datas.get(id(model))
+        if entry is None or len(entry[1]) != len(self._outputs):  # new, or an output bound since
+            data = mujoco.MjData(model) if entry is None else entry[0]
+            # array fields as views of the MjData's memory (no attribute lookup per copy);
+            # scalars (ncon, ...) are read from the data each time
+            views = {name: getattr(data, name) for name in self._outputs}
+            views = {name: v if isinstance(v, np.ndarray) else None for name, v in views.items()}
+            entry = datas[id(model)] = (data, views)
+        return entry
 
     def _run(self, ids: np.ndarray | None, call: Callable[[mujoco.MjModel, mujoco.MjData], None], keep) -> np.ndarray:
         """call(model, data) for each simulation, its row loaded into `data` and stored after, and
@@ -401,13 +409,18 @@ class DataSimulations(Simulations):
         set_state, get_state = mujoco.mj_setState, mujoco.mj_getState
 
         def run_chunk(chunk: np.ndarray) -> None:
+            datas = self._thread_datas()
             for i in chunk.tolist():
                 model = models[i]
-                data = self._data(model)
+                data, views = self._data(model, datas)
                 row = rows[i]
                 set_state(model, data, row, spec)
                 for out, name in kept:
-                    getattr(data, name)[...] = out[i]
+                    view = views[name]
+                    if view is None:
+                        setattr(data, name, out[i])
+                    else:
+                        view[...] = out[i]
                 try:
                     call(model, data)
                 except mujoco.FatalError:
@@ -415,7 +428,8 @@ class DataSimulations(Simulations):
                     continue
                 get_state(model, data, row, spec)
                 for out, name in copied:
-                    out[i] = getattr(data, name)
+                    view = views[name]
+                    out[i] = getattr(data, name) if view is None else view
 
         idle = self._idle
         helpers = idle.waiting if idle is not None else 0
