@@ -297,8 +297,8 @@ class DataSimulations(Simulations):
     ctrl and time are views of the rows. A call loads a row into an MjData of the calling
     thread's (one per thread and model), steps it, stores the row and copies the bound outputs
     (`array`) out: bit for bit what one MjData per simulation gives, and a working set of a few
-    MjData instead of one per simulation (~7-14 % less CPU per Ant step than one MjData each,
-    whose 128 copies per lane left the caches between two steps). Outputs a call does not
+    MjData instead of one per simulation (in a lane of 128 Ants, 0.93 of the physics' CPU of one
+    MjData each, whose copies left the caches between two steps). Outputs a call does not
     compute (mj_forward does not run mj_rnePostConstraint) keep the simulation's own values, as
     its own MjData would; after a reset, outputs are those of a reset MjData.
 
