@@ -15,10 +15,10 @@ With several lanes of at least `HELPER_MIN_SIMS` simulations, each lane's `mujoc
 steps them on `PHYSICS_THREADS` native threads, the lane's own and a helper: a core that one lane
 leaves idle (waiting for the GIL, or done with its rollout while another lane still runs) then
 steps another lane's physics. Smaller lanes keep one thread (the batch's hand-off between its
-threads every step costs more than it fills). On the one-MjData-per-simulation path (a task that
-needs `mj_rnePostConstraint`) each lane steps its own simulations, and a lane's thread that has
-finished steps chunks of the others' (`envs.simulators.IdleThreads`): where episodes end early
-("stop"), the lanes finish unevenly. Per step a lane does a fixed handful of numpy calls on
+threads every step costs more than it fills). A task that needs `mj_rnePostConstraint` steps from
+Python threads (`envs.simulators.DataSimulations`): there each lane steps its own simulations, and
+a lane's thread that has finished steps chunks of the others' (`envs.simulators.IdleThreads`),
+as lanes finish unevenly where episodes end early ("stop"). Per step a lane does a fixed handful of numpy calls on
 preallocated buffers (no per-step allocation of population-sized arrays).
 
 Every number of a simulation depends only on that simulation (the batch and the kernels compute
@@ -315,7 +315,7 @@ class Evaluator:
         self._executor = (
             ThreadPoolExecutor(len(self.lanes) - 1, thread_name_prefix="han-lane") if len(self.lanes) > 1 else None
         )
-        # on the one-MjData path a lane that has finished steps the others' simulations (a batch's
+        # on DataSimulations a lane that has finished steps the others' simulations (a batch's
         # native threads balance its own work instead)
         idle = IdleThreads()
         shared = [lane.pool.sims.share_idle_threads(idle) for lane in self.lanes] if len(self.lanes) > 1 else []
