@@ -20,7 +20,9 @@ __all__ = [
     "ant_step",
     "begin_locomotion_step",
     "end_ant_step",
+    "end_go1_step",
     "end_locomotion_step",
+    "go1_step",
     "lazy_njit",
     "locomotion_step",
     "pairwise_sum",
@@ -310,5 +312,80 @@ def ant_step(task, sims, actions, obs, reward, terminated) -> np.ndarray | None:
         obs,
         reward,
         terminated,
+    )
+    return failed
+
+
+@_jit
+def end_go1_step(
+    qpos, qvel, home, factor_left, factor_right, entry_sign, target_velocity, tracking_sigma, obs, velocity_arg, yaw_arg
+):
+    """After the physics step, for every simulation: Go1Walk's observation, and the arguments of
+    its reward's two exponentials, velocity_arg = -(v_x - target)**2 / sigma and yaw_arg =
+    -yaw_rate**2 / sigma (numpy computes the exponentials: its exp need not round as libm's does).
+    The base frame as `envs.go1._base_velocity_and_gravity` computes it, entry by entry in the same
+    operations: R's entry e = 2 (q[l_e] q[r_e] + sign_e q[l_9+e] q[r_9+e]), 1 minus that on the
+    diagonal; v_base_i = ((0 + R[0, i] v_0) + R[1, i] v_1) + R[2, i] v_2; gravity = -R's last row."""
+    n = qpos.shape[0]
+    rot = np.empty(9)
+    for i in range(n):
+        for e in range(9):
+            first = qpos[i, 3 + factor_left[e]] * qpos[i, 3 + factor_right[e]]
+            second = qpos[i, 3 + factor_left[9 + e]] * qpos[i, 3 + factor_right[9 + e]]
+            entry = (first + second * entry_sign[e]) * 2.0
+            rot[e] = 1.0 - entry if e % 4 == 0 else entry
+        for k in range(3):
+            linvel = rot[k] * qvel[i, 0] + 0.0
+            linvel += rot[3 + k] * qvel[i, 1]
+            linvel += rot[6 + k] * qvel[i, 2]
+            obs[i, k] = linvel
+            obs[i, 3 + k] = qvel[i, 3 + k]
+            obs[i, 6 + k] = -rot[6 + k]
+        for j in range(12):
+            obs[i, 9 + j] = qpos[i, 7 + j] - home[j]
+            obs[i, 21 + j] = qvel[i, 6 + j]
+        error = obs[i, 0] - target_velocity
+        velocity_arg[i] = -(error * error) / tracking_sigma
+        yaw = qvel[i, 5]
+        yaw_arg[i] = -(yaw * yaw) / tracking_sigma
+
+
+@_jit
+def _go1_reward(velocity_term, yaw_term, yaw_reward_scale, dt, obs, terminate_on_fall, reward, terminated):
+    """reward = dt * (velocity_term + yaw_reward_scale * yaw_term); terminated = fallen (gravity's
+    base-frame z > 0) where terminate_on_fall."""
+    for i in range(len(reward)):
+        reward[i] = dt * (velocity_term[i] + yaw_reward_scale * yaw_term[i])
+        terminated[i] = terminate_on_fall and obs[i, 8] > 0
+
+
+def go1_step(task, sims, actions, obs, reward, terminated, factors) -> np.ndarray:
+    """A whole control step of every simulation of han/Go1Walk-v0 without info (`Go1Walk._fused_step`):
+    ctrl, the physics, `end_go1_step`, numpy's two exponentials, the reward. `factors`: the
+    rotation's (left, right, sign) tables of `envs.go1`."""
+    config = task.config
+    sims.ctrl[...] = actions
+    failed = sims.step(None, task.frame_skip)
+    n = len(actions)
+    velocity, yaw = np.empty(n), np.empty(n)
+    left, right, sign = factors
+    end_go1_step(
+        sims.qpos,
+        sims.qvel,
+        task._home,
+        left,
+        right,
+        sign,
+        float(config.target_velocity),
+        float(config.tracking_sigma),
+        obs,
+        velocity,
+        yaw,
+    )
+    np.exp(velocity, out=velocity)
+    np.exp(yaw, out=yaw)
+    dt = sims.timestep * task.frame_skip  # as Go1Walk._get_reward
+    _go1_reward(
+        velocity, yaw, float(config.yaw_reward_scale), dt, obs, bool(config.terminate_on_fall), reward, terminated
     )
     return failed

@@ -9,6 +9,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from . import compiled
 from .task import Frame, Task, register_task
 from .wrappers import register_gymnasium
 
@@ -222,6 +223,11 @@ class Go1Walk(Task):
     def _base_frame(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         """Base linear velocity and gravity direction, both in the base frame, (n, 3) each."""
         return frame.derived("base_frame", _base_velocity_and_gravity)
+
+    def _fused_step(self, sims, actions, obs, reward, terminated):
+        return compiled.go1_step(
+            self, sims, actions, obs, reward, terminated, (_FACTOR_LEFT, _FACTOR_RIGHT, _ENTRY_SIGN)
+        )
 
     def _get_obs(self, frame: Frame, out: np.ndarray) -> np.ndarray:
         linvel, gravity = self._base_frame(frame)

@@ -119,3 +119,31 @@ def test_pairwise_sum_is_numpys_row_sum():
             expected = np.add.reduce(np.stack([row, row]), axis=1)[0]
             got = np.asarray(compiled.pairwise_sum(padded, offset, count), dtype)
             assert got.tobytes() == expected.tobytes(), (dtype, count)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize(
+    "kwargs",
+    [{}, {"terminate_on_fall": True, "target_velocity": 1.0, "tracking_sigma": 0.3, "yaw_reward_scale": 0.4}],
+)
+def test_go1_fused_step_gives_the_hooks_bits(dtype, kwargs):
+    # random actions topple some robots within a few dozen steps: the fall flag is covered
+    rng = np.random.default_rng()
+    n = 6
+    fused, hooks = _pair("han/Go1Walk-v0", n, **kwargs)
+    with fused, hooks:
+        seeds = rng.integers(0, 2**31, n)
+        assert fused.reset(seeds).tobytes() == hooks.reset(seeds).tobytes()
+        fallen = 0
+        for k in range(120):
+            actions = rng.uniform(-1, 1, (n, fused.act_dim)).astype(dtype)
+            ids = [0, 5] if k % 9 == 4 else None  # a subset takes the hooks in both
+            if ids is not None:
+                actions = actions[ids]
+            for a, b in zip(fused.step(actions, ids), hooks.step(actions, ids)):
+                assert a.tobytes() == b.tobytes(), k
+            obs = fused.step(np.zeros((n, fused.act_dim), dtype))[0]  # gravity's base-frame z is obs[:, 8]
+            assert obs.tobytes() == hooks.step(np.zeros((n, fused.act_dim), dtype))[0].tobytes()
+            fallen += int((obs[:, 8] > 0).sum())
+        assert fused.sims.qpos.tobytes() == hooks.sims.qpos.tobytes()
+        assert fallen > 0
