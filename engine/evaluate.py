@@ -178,7 +178,7 @@ def lane_bounds(num_sims: int, threads: int) -> list[tuple[int, int]]:
 
 class _Lane:
     """Simulations [start, stop): an env pool stepped on `physics_threads` native threads (one on
-    the one-MjData path), and the evaluator's policy's rows of them (`attach`)."""
+    DataSimulations), and the evaluator's policy's rows of them (`attach`)."""
 
     def __init__(self, config: cfg.EvolveConfig, start: int, stop: int, physics_threads: int = 1):
         self.start, self.stop = start, stop

@@ -7,9 +7,11 @@ a run that would need more than `MEMORY_SHARE` of this machine's memory, or a th
 beyond its cores.
 
 The per-simulation costs are measured resident memory, rounded up, of 1,000 simulations after a few
-steps (MuJoCo 3.x/4.x, this project's tasks): one MjData each (the Python-thread path, e.g. Ant-v5 with
-contact forces) about 485 KiB; the native batch path 3.7 (Swimmer) to 5.6 KiB (Go1). The policy's and
-the strategy's parts are counted from their array shapes.
+steps (MuJoCo 4.1, this project's tasks, a pool built and stepped once before, so that numba's and
+MuJoCo's one-off memory is left out): the Python-thread path (`DataSimulations`: a state row each
+and one MjData per thread, e.g. Ant-v5 with contact forces) 8.5 KiB, 2026-12-24 (~485 KiB when
+each simulation had an MjData of its own); the native batch path 4.9 (Swimmer) to 7.2 KiB (Go1).
+The policy's and the strategy's parts are counted from their array shapes.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from engine import config as cfg
 #: Refuse a run whose estimate exceeds this share of the machine's physical memory.
 MEMORY_SHARE = 0.8
 #: Resident bytes per simulation, by simulation path (see the module docstring).
-SIMULATION_BYTES = {"data": 512 * 1024, "batch": 8 * 1024}
+SIMULATION_BYTES = {"data": 16 * 1024, "batch": 8 * 1024}
 #: Threads beyond this many per core only add switching; more is surely a typo.
 THREADS_PER_CORE = 8
 #: Taichi indexes a field with 32-bit integers.
@@ -43,7 +45,7 @@ class RunShape:
     """(obs_dim, hidden widths..., act_dim) of the policy."""
     genome_size: int
     simulation_path: str
-    """"batch" (native threads) or "data" (one MjData per simulation)."""
+    """"batch" (native threads) or "data" (`DataSimulations`, Python threads)."""
 
 
 def physical_memory() -> int | None:

@@ -2,7 +2,7 @@
 
 envs/task.py             the task interface (`Task`, `Frame`) and the registry (`TASKS`, `register_task`)
 envs/gymnasium_terms.py  Gymnasium's locomotion formulas (rewards, observations, reset noise)
-envs/simulators.py       the simulator backends (`mujoco.batch.Batch` or one MjData per simulation)
+envs/simulators.py       the simulator backends (`mujoco.batch.Batch`, or state rows stepped from Python threads)
 envs/pool.py             `Pool`: N simulations of one task, the engine's fast path
 envs/wrappers.py         Gymnasium's `VectorEnv` and `Env` over a pool, and registration
 """

@@ -292,7 +292,7 @@ def ant_step(task, sims, actions, obs, reward, terminated) -> np.ndarray | None:
     end_ant_step(
         sims.qpos,
         sims.qvel,
-        sims.array("xpos"),  # the arrays after the step (the one-MjData path pulls new values)
+        sims.array("xpos"),  # after the step (DataSimulations gives a new view of its output)
         cfrc_ext,
         main_body,
         2 * int(config.exclude_current_positions_from_observation),

@@ -211,7 +211,7 @@ class _SharedCall:
 
 class IdleThreads:
     """Threads that have finished their own part of a joint piece of work (an evaluation's lanes)
-    and step chunks of the others' one-MjData simulations until every part has ended.
+    and step chunks of the others' `DataSimulations` until every part has ended.
 
     Without it a lane whose episodes ended early leaves its core idle while the others still step
     theirs. The owner calls `start(parts)` before the parts run and each part's thread

@@ -131,9 +131,9 @@ def format_report(report: dict) -> str:
         batch = row.get("batch_path")
         if batch:
             lines.append(
-                f"{row['P']:>6} {row['threads']:>3}  the one-MjData path (mj_rnePostConstraint for cfrc_ext): "
+                f"{row['P']:>6} {row['threads']:>3}  the Python-thread path (mj_rnePostConstraint for cfrc_ext): "
                 f"(a*) on mujoco.batch instead, the same trajectories, {_rate(batch['rate'])} env-steps/s, "
-                f"CPU {batch['cpu_us_per_env_step']:.2f} us: the MjData path costs "
+                f"CPU {batch['cpu_us_per_env_step']:.2f} us: that path costs "
                 f"{_over(row['cpu_us_per_env_step']['physics_same_actions'], batch['cpu_us_per_env_step'])} CPU, "
                 f"rate x{_ratio(batch['replay_over_batch_rate'])}"
             )

@@ -130,7 +130,7 @@ def test_bench_bad_threads_is_one_line_error():
     assert out.stderr.strip().startswith("error: --threads") and "Traceback" not in out.stderr
 
 
-@pytest.mark.parametrize("task_id", ["HalfCheetah-v5", "Ant-v5"])  # the batch, the one-MjData path
+@pytest.mark.parametrize("task_id", ["HalfCheetah-v5", "Ant-v5"])  # the batch, DataSimulations
 def test_physics_counters_are_mujocos_own(task_id):
     """The bench's contact / constraint / solver-iteration means equal plain MjData stepping."""
     import mujoco
