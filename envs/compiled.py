@@ -286,8 +286,9 @@ def ant_step(task, sims, actions, obs, reward, terminated) -> np.ndarray | None:
     failed = sims.step(None, frame_skip)
     low, high = config.contact_force_range
     z_low, z_high = config.healthy_z_range
-    # cfrc_ext is bound only where the task needs mj_rnePostConstraint; else its weight is 0 and
-    # it is not in the observation, so any finite stand-in gives the same numbers
+    # cfrc_ext is computed only where the task needs mj_rnePostConstraint; elsewhere (the batch)
+    # its weight is 0 and it is not observed, and zeros stand in for it, as in the hooks (0 times
+    # an uncomputed inf would be NaN)
     cfrc_ext = sims.array("cfrc_ext") if task.needs_rne_post_constraint else np.zeros((len(actions), 1, 6))
     end_ant_step(
         sims.qpos,
