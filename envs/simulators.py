@@ -425,6 +425,9 @@ class DataSimulations(Simulations):
                     call(model, data)
                 except mujoco.FatalError:
                     failed[i] = True  # its row and outputs keep what they held before the call
+                    # MuJoCo left the call midway (its stack unwound by a long jump): the next
+                    # simulation gets a fresh MjData, as the one-MjData-each path gave it its own
+                    del datas[id(model)]
                     continue
                 get_state(model, data, row, spec)
                 for out, name in copied:

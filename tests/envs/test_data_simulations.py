@@ -91,3 +91,54 @@ def test_outputs_are_read_only_and_models_must_share_a_layout():
         hopper = pool.models[0]
     with pytest.raises(ValueError, match="share one state layout"):
         DataSimulations([models[0], hopper], 2, 1, rne_post_constraint=True)
+
+
+def test_a_simulation_in_which_mujoco_raises_keeps_its_row_and_the_others_step_on():
+    # an arena too small for the contacts' constraints: mj_step raises once the feet touch down;
+    # which simulations raise, and when, is what one MjData each gives, at 1 and 2 threads (the
+    # thread's MjData is replaced after an error: MuJoCo leaves it midway)
+    from envs.task import gymnasium_asset
+
+    xml = (
+        gymnasium_asset("ant.xml")
+        .read_text()
+        .replace('<mujoco model="ant">', '<mujoco model="ant"><size memory="6K"/>')
+    )
+    model = mujoco.MjModel.from_xml_string(xml)
+    n = 4
+    for threads in (1, 2):
+        rng = np.random.default_rng()
+        sims = DataSimulations([model], n, threads, rne_post_constraint=True)
+        datas = [mujoco.MjData(model) for _ in range(n)]
+        try:
+            sims.array("cfrc_ext")
+            sims.reset(None)
+            assert len(sims.forward(None)) == 0
+            for d in datas:
+                mujoco.mj_forward(model, d)
+            raised = set()
+            for _ in range(20):
+                actions = rng.uniform(-1, 1, (n, model.nu))
+                actions[0] = 0.0  # one simulation at rest
+                sims.ctrl[...] = actions
+                before = sims._state.copy()
+                failed = set(sims.step(None, 5).tolist())
+                for i, d in enumerate(datas):
+                    if i in raised:
+                        continue
+                    d.ctrl[:] = actions[i]
+                    try:
+                        mujoco.mj_step(model, d, 5)
+                        mujoco.mj_rnePostConstraint(model, d)
+                    except mujoco.FatalError:
+                        assert i in failed
+                        raised.add(i)
+                        continue
+                    assert i not in failed
+                    assert sims.qpos[i].tobytes() == d.qpos.tobytes()
+                    assert sims.array("cfrc_ext")[i].tobytes() == d.cfrc_ext.tobytes()
+                for i in failed:  # as the batch's: the state it had before the call
+                    assert sims._state[i].tobytes() == before[i].tobytes()
+            assert raised  # the test met MuJoCo's error
+        finally:
+            sims.close()
