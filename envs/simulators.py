@@ -302,8 +302,9 @@ class DataSimulations(Simulations):
     compute (mj_forward does not run mj_rnePostConstraint) keep the simulation's own values, as
     its own MjData would; after a reset, outputs are those of a reset MjData.
 
-    MuJoCo prints a warning the first time an MjData raises it: here once per thread's MjData
-    until the next reset, where one MjData per simulation printed it once per simulation.
+    MuJoCo prints a warning the first time an MjData raises it: here once per thread's MjData (a
+    reset copies a row and leaves that MjData as it is), where one MjData per simulation printed
+    it once per simulation and episode.
     """
 
     #: outputs only mj_rnePostConstraint computes (mj_forward leaves them as they were)
