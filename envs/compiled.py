@@ -21,8 +21,10 @@ __all__ = [
     "begin_locomotion_step",
     "end_ant_step",
     "end_go1_step",
+    "end_hopper_step",
     "end_locomotion_step",
     "go1_step",
+    "hopper_step",
     "lazy_njit",
     "locomotion_step",
     "pairwise_sum",
@@ -388,5 +390,104 @@ def go1_step(task, sims, actions, obs, reward, terminated, factors) -> np.ndarra
     dt = sims.timestep * task.frame_skip  # as Go1Walk._get_reward
     _go1_reward(
         velocity, yaw, float(config.yaw_reward_scale), dt, obs, bool(config.terminate_on_fall), reward, terminated
+    )
+    return failed
+
+
+@_jit
+def end_hopper_step(
+    qpos,
+    qvel,
+    skip,
+    x_before,
+    dt,
+    forward_weight,
+    ctrl_weight,
+    healthy_reward,
+    state_range_checked,
+    state_low,
+    state_high,
+    z_low,
+    z_high,
+    angle_low,
+    angle_high,
+    terminate_when_unhealthy,
+    qvel_clip,
+    actions,
+    obs,
+    reward,
+    terminated,
+):
+    """After the physics step, for every simulation: Hopper's and Walker2d's observation (qpos[skip:],
+    then qvel clipped to +-qvel_clip) and reward as their hooks and `locomotion_reward` compute
+    them: forward_weight * (qpos[0] - x_before) / dt (the product skipped at weight 1) + healthy *
+    healthy_reward - ctrl_weight * sum(action**2) in the actions' dtype (numpy's row sum);
+    healthy: rootz (qpos[1]) and rooty (qpos[2]) within their open ranges, and, where
+    state_range_checked (Hopper), qpos[2:] and qvel within the state range."""
+    n, nq = qpos.shape
+    nv = qvel.shape[1]
+    m = actions.shape[1]
+    width = nq - skip
+    squares = np.empty(m, actions.dtype)
+    for i in range(n):
+        for j in range(width):
+            obs[i, j] = qpos[i, skip + j]
+        for j in range(nv):
+            obs[i, width + j] = _clip(qvel[i, j], -qvel_clip, qvel_clip)
+        healthy = True
+        if state_range_checked:
+            for j in range(2, nq):
+                if not (state_low < qpos[i, j] and qpos[i, j] < state_high):
+                    healthy = False
+            for j in range(nv):
+                if not (state_low < qvel[i, j] and qvel[i, j] < state_high):
+                    healthy = False
+        z, angle = qpos[i, 1], qpos[i, 2]
+        healthy = healthy and z_low < z and z < z_high and angle_low < angle and angle < angle_high
+        for k in range(m):
+            squares[k] = actions[i, k] * actions[i, k]
+        ctrl_cost = ctrl_weight * pairwise_sum(squares, 0, m)
+        x_velocity = (qpos[i, 0] - x_before[i]) / dt
+        forward = x_velocity if forward_weight == 1.0 else forward_weight * x_velocity
+        survive = (1.0 if healthy else 0.0) * healthy_reward
+        reward[i] = (forward + survive) - np.float64(ctrl_cost)
+        terminated[i] = terminate_when_unhealthy and not healthy
+
+
+def hopper_step(task, sims, actions, obs, reward, terminated, state_range_checked) -> np.ndarray | None:
+    """A whole control step of every simulation of Hopper-v5 (state_range_checked) or Walker2d-v5
+    (`_fused_step`): ctrl and rootx before, the physics, then `end_hopper_step`. Returns the ids in
+    which MuJoCo raised, or None, having done nothing, for actions wider than `PAIRWISE_MAX`."""
+    if actions.shape[1] > PAIRWISE_MAX:
+        return None
+    config, frame_skip = task.config, task.frame_skip
+    x_before = np.empty(len(actions))
+    begin_locomotion_step(actions, sims.ctrl, sims.qpos, x_before)
+    failed = sims.step(None, frame_skip)
+    state_low, state_high = getattr(config, "healthy_state_range", (0.0, 0.0))
+    z_low, z_high = config.healthy_z_range
+    angle_low, angle_high = config.healthy_angle_range
+    end_hopper_step(
+        sims.qpos,
+        sims.qvel,
+        int(config.exclude_current_positions_from_observation),
+        x_before,
+        sims.timestep * frame_skip,  # as Task._velocity divides
+        float(config.forward_reward_weight),
+        actions.dtype.type(config.ctrl_cost_weight),  # the cost is computed in the actions' dtype
+        float(config.healthy_reward),
+        bool(state_range_checked),
+        float(state_low),
+        float(state_high),
+        float(z_low),
+        float(z_high),
+        float(angle_low),
+        float(angle_high),
+        bool(config.terminate_when_unhealthy),
+        float(task.QVEL_CLIP),
+        actions,
+        obs,
+        reward,
+        terminated,
     )
     return failed

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 
+from . import compiled
 from .gymnasium_terms import in_open_range, locomotion_reward, state_observation
 from .task import Frame, Task, register_task
 
@@ -71,9 +72,15 @@ class Hopper(Task):
     def before_step(self, frame: Frame):
         return frame.qpos[:, 0].copy()
 
+    #: Gymnasium's clip of the observed velocities
+    QVEL_CLIP = 10
+
+    def _fused_step(self, sims, actions, obs, reward, terminated):
+        return compiled.hopper_step(self, sims, actions, obs, reward, terminated, state_range_checked=True)
+
     def _get_obs(self, frame: Frame, out: np.ndarray) -> np.ndarray:
         skip = int(self.config.exclude_current_positions_from_observation)
-        return state_observation(frame.qpos, frame.qvel, skip, out, qvel_clip=10)
+        return state_observation(frame.qpos, frame.qvel, skip, out, qvel_clip=self.QVEL_CLIP)
 
     def _upright(self, qpos: np.ndarray) -> np.ndarray:
         """rootz within healthy_z_range and rooty within healthy_angle_range (open ranges)."""

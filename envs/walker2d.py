@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 
+from . import compiled
 from .hopper import Hopper
 from .task import register_task
 
@@ -65,6 +66,9 @@ class Walker2d(Hopper):
     task_id = "Walker2d-v5"
     robot_task = "Walker2d-v5"
     Config = Walker2dConfig
+
+    def _fused_step(self, sims, actions, obs, reward, terminated):
+        return compiled.hopper_step(self, sims, actions, obs, reward, terminated, state_range_checked=False)
 
     def _healthy(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         return self._upright(qpos)

@@ -9,7 +9,7 @@ import envs
 from envs import compiled
 from envs.task import Task, task_class
 
-FUSED = ["HalfCheetah-v5", "Swimmer-v5", "Ant-v5"]
+FUSED = ["HalfCheetah-v5", "Swimmer-v5", "Ant-v5", "Hopper-v5", "Walker2d-v5"]
 
 
 def _pair(task_id: str, n: int, **kwargs):
@@ -147,3 +147,30 @@ def test_go1_fused_step_gives_the_hooks_bits(dtype, kwargs):
             fallen += int((obs[:, 8] > 0).sum())
         assert fused.sims.qpos.tobytes() == hooks.sims.qpos.tobytes()
         assert fallen > 0
+
+
+@pytest.mark.parametrize(
+    "task_id, kwargs",
+    [
+        ("Hopper-v5", {"healthy_state_range": (-2.0, 2.0), "terminate_when_unhealthy": False, "healthy_reward": 0.3}),
+        ("Walker2d-v5", {"healthy_z_range": (0.9, 1.5), "healthy_angle_range": (-0.5, 0.5), "healthy_reward": 0.5}),
+    ],
+)
+def test_hopper_and_walker_fused_steps_with_other_health_settings(task_id, kwargs):
+    # wide actions make the robots unhealthy and their velocities reach the observation's clip
+    rng = np.random.default_rng()
+    n = 6
+    fused, hooks = _pair(task_id, n, **kwargs)
+    with fused, hooks:
+        seeds = rng.integers(0, 2**31, n)
+        assert fused.reset(seeds).tobytes() == hooks.reset(seeds).tobytes()
+        clipped = unhealthy = 0
+        for _ in range(100):
+            actions = rng.uniform(-1.3, 1.3, (n, fused.act_dim)).astype(np.float32)
+            a, b = fused.step(actions), hooks.step(actions)
+            for x, y in zip(a, b):
+                assert x.tobytes() == y.tobytes()
+            clipped += int((np.abs(a[0]) == fused.task.QVEL_CLIP).sum())
+            unhealthy += int((~fused.task._healthy(fused.sims.qpos, fused.sims.qvel)).sum())
+        assert fused.sims.qpos.tobytes() == hooks.sims.qpos.tobytes()
+        assert clipped > 0 and unhealthy > 0
