@@ -113,6 +113,18 @@ def end_locomotion_step(
         terminated[i] = False
 
 
+def _velocity_and_cost_terms(task, sims, actions) -> tuple:
+    """(dt, forward_reward_weight, ctrl_cost_weight) as the hooks use them: dt = timestep x
+    frame_skip (as `Task._velocity` divides), the control cost's weight in the actions' dtype (the
+    cost is computed in it, as Gymnasium does on the float32 action)."""
+    config = task.config
+    return (
+        sims.timestep * task.frame_skip,
+        float(config.forward_reward_weight),
+        actions.dtype.type(config.ctrl_cost_weight),
+    )
+
+
 def locomotion_step(task, skip, sims, actions, obs, reward, terminated) -> np.ndarray | None:
     """A whole control step of every simulation of a locomotion task whose reward is
     forward_reward_weight * x velocity - ctrl_cost_weight * sum(action**2) (its config's weights)
@@ -122,19 +134,15 @@ def locomotion_step(task, skip, sims, actions, obs, reward, terminated) -> np.nd
     pairwise)."""
     if not 0 < actions.shape[1] < 8:
         return None
-    config, frame_skip = task.config, task.frame_skip
     x_before = np.empty(len(actions))
     begin_locomotion_step(actions, sims.ctrl, sims.qpos, x_before)
-    failed = sims.step(None, frame_skip)
-    dt = sims.timestep * frame_skip  # as Task._velocity divides
+    failed = sims.step(None, task.frame_skip)
     end_locomotion_step(
         sims.qpos,
         sims.qvel,
         skip,
         x_before,
-        dt,
-        config.forward_reward_weight,
-        actions.dtype.type(config.ctrl_cost_weight),  # the cost is computed in the actions' dtype
+        *_velocity_and_cost_terms(task, sims, actions),
         actions,
         obs,
         reward,
@@ -300,9 +308,7 @@ def ant_step(task, sims, actions, obs, reward, terminated) -> np.ndarray | None:
         main_body,
         2 * int(config.exclude_current_positions_from_observation),
         x_before,
-        sims.timestep * frame_skip,  # as Task._velocity divides
-        float(config.forward_reward_weight),
-        actions.dtype.type(config.ctrl_cost_weight),  # the cost is computed in the actions' dtype
+        *_velocity_and_cost_terms(task, sims, actions),
         float(config.contact_cost_weight),
         float(low),
         float(high),
@@ -472,9 +478,7 @@ def hopper_step(task, sims, actions, obs, reward, terminated, state_range_checke
         sims.qvel,
         int(config.exclude_current_positions_from_observation),
         x_before,
-        sims.timestep * frame_skip,  # as Task._velocity divides
-        float(config.forward_reward_weight),
-        actions.dtype.type(config.ctrl_cost_weight),  # the cost is computed in the actions' dtype
+        *_velocity_and_cost_terms(task, sims, actions),
         float(config.healthy_reward),
         bool(state_range_checked),
         float(state_low),
