@@ -9,7 +9,9 @@ thread CPU is summed over the evaluation and printed in us per lane-step (median
 and as a share of the physics: MuJoCo's step; the task's `_get_obs` and `_get_reward`; the rest of
 `Pool.step` (action checks, warning counters, flags, extras); the policy kernel; the rest of
 `Rollout.act` (normalization, clipping); the observation statistics; `Rollout.end_episodes`; and
-the rest of the lane (resets, genomes, W0 once per rollout, the loop itself).
+the rest of the lane (resets, genomes, W0 once per rollout, the loop itself). A task with a fused
+step (`Task._fused_step`: every Gymnasium task and Go1) calls its hooks only for the steps of some
+of its simulations, so its observation and reward land in the rest of `Pool.step`.
 
 `bench` splits a lane's time in four coarser parts; this is for finding what a task or a kernel
 costs inside a lane. The last lines step the same kernel on the lane's last observations (whole

@@ -233,7 +233,8 @@ def test_lane_profile_sections_add_up_to_the_lane(capsys):
     `_get_obs` after the physics and again; main prints every section."""
     from benchmarks import lane_profile
 
-    result = lane_profile.measure("Hopper-v5", sims=4, steps=30, rounds=1, kernel_steps=8)
+    # a task on the hooks (the Gymnasium tasks' fused steps leave _get_obs and _get_reward untimed)
+    result = lane_profile.measure("han/VelocityCheetah-v0", sims=4, steps=30, rounds=1, kernel_steps=8)
     s = result["sections"]
     assert set(s) == {key for key, _ in lane_profile.SECTIONS} | {"all"}
     assert s["physics"] > 0 and s["kernel"] > 0 and s["observation"] > 0 and s["reward"] > 0
