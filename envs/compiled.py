@@ -77,14 +77,15 @@ def all_finite(values) -> bool:
 
 
 @_jit
-def begin_locomotion_step(actions, ctrl, qpos, x_before) -> None:
-    """ctrl = actions (in ctrl's dtype) and x_before = qpos[:, 0] (the root's x): what a locomotion
+def begin_locomotion_step(actions, ctrl, position, x_before) -> None:
+    """ctrl = actions (in ctrl's dtype) and x_before = position, the (n,) x coordinate a task's
+    velocity is measured on (the root's qpos[:, 0], Ant's main body's xpos): what a locomotion
     task sets and keeps before the physics step."""
     n, m = actions.shape
     for i in range(n):
         for k in range(m):
             ctrl[i, k] = actions[i, k]
-        x_before[i] = qpos[i, 0]
+        x_before[i] = position[i]
 
 
 @_jit
@@ -135,7 +136,7 @@ def locomotion_step(task, skip, sims, actions, obs, reward, terminated) -> np.nd
     if not 0 < actions.shape[1] < 8:
         return None
     x_before = np.empty(len(actions))
-    begin_locomotion_step(actions, sims.ctrl, sims.qpos, x_before)
+    begin_locomotion_step(actions, sims.ctrl, sims.qpos[:, 0], x_before)
     failed = sims.step(None, task.frame_skip)
     end_locomotion_step(
         sims.qpos,
@@ -273,15 +274,6 @@ def end_ant_step(
         terminated[i] = terminate_when_unhealthy and not healthy
 
 
-@_jit
-def _begin_ant_step(actions, ctrl, xpos, main_body, x_before) -> None:
-    n, m = actions.shape
-    for i in range(n):
-        for k in range(m):
-            ctrl[i, k] = actions[i, k]
-        x_before[i] = xpos[i, main_body, 0]
-
-
 def ant_step(task, sims, actions, obs, reward, terminated) -> np.ndarray | None:
     """A whole control step of every simulation of Ant-v5 (`Ant._fused_step`): ctrl, the main
     body's x before, the physics, then `end_ant_step`. Returns the ids in which MuJoCo raised, or
@@ -291,8 +283,8 @@ def ant_step(task, sims, actions, obs, reward, terminated) -> np.ndarray | None:
         return None
     config, frame_skip, main_body = task.config, task.frame_skip, task._main_body
     x_before = np.empty(len(actions))
-    xpos = sims.array("xpos")
-    _begin_ant_step(actions, sims.ctrl, xpos, main_body, x_before)
+    xpos = sims.array("xpos")  # a view of what every step refreshes, on either backend
+    begin_locomotion_step(actions, sims.ctrl, xpos[:, main_body, 0], x_before)
     failed = sims.step(None, frame_skip)
     low, high = config.contact_force_range
     z_low, z_high = config.healthy_z_range
@@ -303,7 +295,7 @@ def ant_step(task, sims, actions, obs, reward, terminated) -> np.ndarray | None:
     end_ant_step(
         sims.qpos,
         sims.qvel,
-        sims.array("xpos"),  # after the step (DataSimulations gives a new view of its output)
+        xpos,
         cfrc_ext,
         main_body,
         2 * int(config.exclude_current_positions_from_observation),
@@ -460,17 +452,18 @@ def end_hopper_step(
         terminated[i] = terminate_when_unhealthy and not healthy
 
 
-def hopper_step(task, sims, actions, obs, reward, terminated, state_range_checked) -> np.ndarray | None:
-    """A whole control step of every simulation of Hopper-v5 (state_range_checked) or Walker2d-v5
-    (`_fused_step`): ctrl and rootx before, the physics, then `end_hopper_step`. Returns the ids in
-    which MuJoCo raised, or None, having done nothing, for actions wider than `PAIRWISE_MAX`."""
+def hopper_step(task, sims, actions, obs, reward, terminated, state_range) -> np.ndarray | None:
+    """A whole control step of every simulation of Hopper-v5 (state_range: its healthy_state_range)
+    or Walker2d-v5 (None: no range on the state) (`_fused_step`): ctrl and rootx before, the
+    physics, then `end_hopper_step`. Returns the ids in which MuJoCo raised, or None, having done
+    nothing, for actions wider than `PAIRWISE_MAX`."""
     if actions.shape[1] > PAIRWISE_MAX:
         return None
     config, frame_skip = task.config, task.frame_skip
     x_before = np.empty(len(actions))
-    begin_locomotion_step(actions, sims.ctrl, sims.qpos, x_before)
+    begin_locomotion_step(actions, sims.ctrl, sims.qpos[:, 0], x_before)
     failed = sims.step(None, frame_skip)
-    state_low, state_high = getattr(config, "healthy_state_range", (0.0, 0.0))
+    state_low, state_high = (0.0, 0.0) if state_range is None else state_range
     z_low, z_high = config.healthy_z_range
     angle_low, angle_high = config.healthy_angle_range
     end_hopper_step(
@@ -480,7 +473,7 @@ def hopper_step(task, sims, actions, obs, reward, terminated, state_range_checke
         x_before,
         *_velocity_and_cost_terms(task, sims, actions),
         float(config.healthy_reward),
-        bool(state_range_checked),
+        state_range is not None,
         float(state_low),
         float(state_high),
         float(z_low),

@@ -76,7 +76,7 @@ class Hopper(Task):
     QVEL_CLIP = 10
 
     def _fused_step(self, sims, actions, obs, reward, terminated):
-        return compiled.hopper_step(self, sims, actions, obs, reward, terminated, state_range_checked=True)
+        return compiled.hopper_step(self, sims, actions, obs, reward, terminated, self.config.healthy_state_range)
 
     def _get_obs(self, frame: Frame, out: np.ndarray) -> np.ndarray:
         skip = int(self.config.exclude_current_positions_from_observation)

@@ -68,7 +68,7 @@ class Walker2d(Hopper):
     Config = Walker2dConfig
 
     def _fused_step(self, sims, actions, obs, reward, terminated):
-        return compiled.hopper_step(self, sims, actions, obs, reward, terminated, state_range_checked=False)
+        return compiled.hopper_step(self, sims, actions, obs, reward, terminated, None)
 
     def _healthy(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         return self._upright(qpos)
