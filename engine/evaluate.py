@@ -43,6 +43,7 @@ from engine import config as cfg
 from engine.normalization import RunningNorm
 from engine.policies import build_policy
 from engine.rollout import Rollout, StepSettings
+from envs import seeding
 from envs.simulators import IdleThreads
 
 _ENV_STREAM, _WEIGHT_STREAM = 0, 1
@@ -65,18 +66,23 @@ def rollout_seeds(
     """One uint32 seed per (individual, repeat), individual-major; generation None: fixed per slot:
     ``SeedSequence([run_seed, stream, (generation + 1,) individual, repeat]).generate_state(1)[0]``.
 
-    One SeedSequence per rollout costs ~13 ms per generation for P = 512 and ~0.18 s for P = 8192
-    (both streams), about 0.1 % of a 1000-step generation (`python -m benchmarks.seed_cost`).
+    SeedSequence's hash for every rollout at once (`envs.seeding.sequence_words`; one SeedSequence
+    per rollout cost ~4 ms per stream and generation for P = 512, on the main thread while the
+    lanes wait: `python -m benchmarks.seed_cost`).
     """
     head = [run_seed, stream] + ([] if generation is None else [generation + 1])
-    return np.array(
-        [
-            np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0]
-            for i in np.asarray(individuals).tolist()
-            for r in range(repeats)
-        ],
-        dtype=np.uint32,
-    )
+    individuals = np.asarray(individuals, np.int64).reshape(-1)
+    if len(individuals) and (individuals.min() < 0 or individuals.max() > 0xFFFFFFFF):
+        raise ValueError("individuals must be non-negative and below 2**32")
+    if not 0 < repeats <= 0xFFFFFFFF:
+        raise ValueError(f"repeats must be in [1, 2**32); got {repeats}")
+    n = len(individuals) * repeats
+    head_words = [w for value in head for w in seeding.int_words(value)]
+    entropy = np.empty((len(head_words) + 2, n), np.uint32)
+    entropy[: len(head_words)] = np.array(head_words, np.uint32)[:, None]
+    entropy[-2] = np.repeat(individuals, repeats)
+    entropy[-1] = np.tile(np.arange(repeats), len(individuals))
+    return seeding.sequence_words(entropy, 1)[0]
 
 
 # -- observation statistics ------------------------------------------------------------------------

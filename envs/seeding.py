@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pcg64_states", "reseed"]
+__all__ = ["int_words", "pcg64_states", "reseed", "sequence_words"]
 
 # numpy.random.bit_generator (SeedSequence): hash and mix constants
 _INIT_A, _MULT_A = 0x43B0D7E5, 0x931E8875
@@ -50,9 +50,53 @@ def _mix(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return result ^ (result >> np.uint32(_XSHIFT))
 
 
-# SeedSequence's pool takes 4 + 4 * 3 hashmix calls; generate_state(4, uint64) takes 8
-_A = _hash_constants(_INIT_A, _MULT_A, _POOL_SIZE * _POOL_SIZE + 1)
-_B = _hash_constants(_INIT_B, _MULT_B, 2 * _POOL_SIZE + 1)
+def _hash_calls(entropy_words: int) -> int:
+    """hashmix calls of SeedSequence's pool for that much entropy: one per pool word, one per
+    ordered pair of pool words, one per pool word for each word beyond the pool."""
+    return _POOL_SIZE * _POOL_SIZE + _POOL_SIZE * max(0, entropy_words - _POOL_SIZE)
+
+
+def sequence_words(entropy: np.ndarray, count: int) -> np.ndarray:
+    """(count, n) uint32: ``SeedSequence(entropy[:, k]).generate_state(count, uint32)`` for every
+    column k of `entropy`, a (words, n) uint32 array of each sequence's entropy as SeedSequence
+    assembles it (every int's little-endian 32-bit words, `int_words`, concatenated in order)."""
+    entropy = np.asarray(entropy, np.uint32)
+    words = len(entropy)
+    a = _hash_constants(_INIT_A, _MULT_A, _hash_calls(words) + 1)
+    b = _hash_constants(_INIT_B, _MULT_B, count + 1)
+    zero = np.zeros(entropy.shape[1], np.uint32)
+    with np.errstate(over="ignore"):
+        calls = iter(range(len(a) - 1))
+        pool = []
+        for w in range(_POOL_SIZE):
+            c = next(calls)
+            pool.append(_hashmix(entropy[w] if w < words else zero, a[c], a[c + 1]))
+        for src in range(_POOL_SIZE):
+            for dst in range(_POOL_SIZE):
+                if src != dst:
+                    c = next(calls)
+                    pool[dst] = _mix(pool[dst], _hashmix(pool[src], a[c], a[c + 1]))
+        for src in range(_POOL_SIZE, words):
+            for dst in range(_POOL_SIZE):
+                c = next(calls)
+                pool[dst] = _mix(pool[dst], _hashmix(entropy[src], a[c], a[c + 1]))
+        out = np.empty((count, entropy.shape[1]), np.uint32)
+        for i in range(count):
+            out[i] = _hashmix(pool[i % _POOL_SIZE], b[i], b[i + 1])
+    return out
+
+
+def int_words(value: int) -> list[int]:
+    """A non-negative int as SeedSequence takes it: its little-endian 32-bit words ([0] for 0)."""
+    value = int(value)
+    if value < 0:
+        raise ValueError(f"entropy must be non-negative; got {value}")
+    words = [value & _MASK32]
+    value >>= 32
+    while value:
+        words.append(value & _MASK32)
+        value >>= 32
+    return words
 
 
 def _seed_words(seeds: list[int]) -> np.ndarray:
@@ -71,22 +115,8 @@ def _seed_words(seeds: list[int]) -> np.ndarray:
 
 def _generated_words(seeds: list[int]) -> np.ndarray:
     """(8, n) uint32: `SeedSequence(seed).generate_state(8, uint32)` for every seed."""
-    with np.errstate(over="ignore"):
-        entropy = _seed_words(seeds)
-        calls = iter(range(len(_A) - 1))
-        pool = []
-        for w in range(_POOL_SIZE):
-            c = next(calls)
-            pool.append(_hashmix(entropy[w], _A[c], _A[c + 1]))
-        for src in range(_POOL_SIZE):
-            for dst in range(_POOL_SIZE):
-                if src != dst:
-                    c = next(calls)
-                    pool[dst] = _mix(pool[dst], _hashmix(pool[src], _A[c], _A[c + 1]))
-        out = np.empty((2 * _POOL_SIZE, len(seeds)), np.uint32)
-        for i in range(2 * _POOL_SIZE):
-            out[i] = _hashmix(pool[i % _POOL_SIZE], _B[i], _B[i + 1])
-    return out
+    # a seed's words padded with zeros to the pool: SeedSequence hashes 0 for missing words
+    return sequence_words(_seed_words(seeds), 2 * _POOL_SIZE)
 
 
 def pcg64_states(seeds) -> list[tuple[int, int]]:

@@ -14,6 +14,8 @@ from . import _runtime
 from ._common import DTYPES, check_positive_int, dtype_name
 
 TI_DTYPES = {"float32": ti.f32, "float64": ti.f64}
+#: the numpy dtype of each field dtype the policies use
+_FIELD_DTYPES = {ti.f32: np.float32, ti.f64: np.float64, ti.i32: np.int32}
 
 
 @ti.func
@@ -65,22 +67,61 @@ def emit_actions(
     return bad
 
 
+# Copies of blocks of individuals' rows between numpy and a field, one kernel per rank. The loops
+# are serial and explicit: a lane loads its genomes once per rollout, and a struct-for over the
+# array (`ti.grouped`) ran on Taichi's pool with its index arithmetic per element, 2.9 ms of wall
+# time for 256 HalfCheetah genomes during which the launching lane held the GIL, against 0.45 ms
+# of its own thread's time for these loops (2026-12-24).
 @ti.kernel
-def _rows_in(field: ti.template(), src: ti.types.ndarray(), start: ti.i32):
-    """field[start + i, ...] = src[i, ...]: a block of individuals' rows from numpy."""
-    for index in ti.grouped(src):
-        row = index  # a copy: Taichi's locals are values
-        row[0] += start
-        field[row] = src[index]
+def _rows_in_1(field: ti.template(), src: ti.types.ndarray(ndim=1), start: ti.i32):
+    ti.loop_config(serialize=True)
+    for i in range(src.shape[0]):
+        field[start + i] = src[i]
 
 
 @ti.kernel
-def _rows_out(field: ti.template(), dst: ti.types.ndarray(), start: ti.i32):
-    """dst[i, ...] = field[start + i, ...]."""
-    for index in ti.grouped(dst):
-        row = index
-        row[0] += start
-        dst[index] = field[row]
+def _rows_in_2(field: ti.template(), src: ti.types.ndarray(ndim=2), start: ti.i32):
+    ti.loop_config(serialize=True)
+    for i in range(src.shape[0]):
+        for a in range(src.shape[1]):
+            field[start + i, a] = src[i, a]
+
+
+@ti.kernel
+def _rows_in_3(field: ti.template(), src: ti.types.ndarray(ndim=3), start: ti.i32):
+    ti.loop_config(serialize=True)
+    for i in range(src.shape[0]):
+        for a in range(src.shape[1]):
+            for b in range(src.shape[2]):
+                field[start + i, a, b] = src[i, a, b]
+
+
+@ti.kernel
+def _rows_out_1(field: ti.template(), dst: ti.types.ndarray(ndim=1), start: ti.i32):
+    ti.loop_config(serialize=True)
+    for i in range(dst.shape[0]):
+        dst[i] = field[start + i]
+
+
+@ti.kernel
+def _rows_out_2(field: ti.template(), dst: ti.types.ndarray(ndim=2), start: ti.i32):
+    ti.loop_config(serialize=True)
+    for i in range(dst.shape[0]):
+        for a in range(dst.shape[1]):
+            dst[i, a] = field[start + i, a]
+
+
+@ti.kernel
+def _rows_out_3(field: ti.template(), dst: ti.types.ndarray(ndim=3), start: ti.i32):
+    ti.loop_config(serialize=True)
+    for i in range(dst.shape[0]):
+        for a in range(dst.shape[1]):
+            for b in range(dst.shape[2]):
+                dst[i, a, b] = field[start + i, a, b]
+
+
+_ROWS_IN = {1: _rows_in_1, 2: _rows_in_2, 3: _rows_in_3}
+_ROWS_OUT = {1: _rows_out_1, 2: _rows_out_2, 3: _rows_out_3}
 
 
 @ti.func
@@ -459,30 +500,19 @@ class TaichiPolicy:
     def _begin_rows(self) -> None:
         """A new view's own per-episode state (a subclass's episode time, say)."""
 
-    @property
-    def _whole(self) -> bool:
-        return self._owner is None
-
     def _write_rows(self, field, array: np.ndarray) -> None:
         """This policy's rows of `field` from `array` (population, ...)."""
-        if self._whole:
-            field.from_numpy(array)
-        else:
-            _rows_in(field, np.ascontiguousarray(array), self._start)
+        array = np.ascontiguousarray(array, _FIELD_DTYPES[field.dtype])
+        _ROWS_IN[array.ndim](field, array, self._start)
 
     def _read_rows(self, field, dtype) -> np.ndarray:
         """This policy's rows of `field`, a new (population, ...) array."""
-        if self._whole:
-            return field.to_numpy()
         out = np.empty((self.population, *field.shape[1:]), dtype)
-        _rows_out(field, out, self._start)
+        _ROWS_OUT[out.ndim](field, out, self._start)
         return out
 
     def _fill_rows(self, field, value, dtype) -> None:
-        if self._whole:
-            field.fill(value)
-        else:
-            self._write_rows(field, np.full((self.population, *field.shape[1:]), value, dtype))
+        self._write_rows(field, np.full((self.population, *field.shape[1:]), value, dtype))
 
     def close(self) -> None:
         if self._owner is not None:  # a view: stop it; the fields are its owner's

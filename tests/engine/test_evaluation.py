@@ -105,6 +105,22 @@ def test_rollout_seeds_depend_on_the_rollout_only(run_seed, generation, repeats)
     assert np.array_equal(later.reshape(10, repeats), whole) == (generation is None)
 
 
+def test_rollout_seeds_are_one_seedsequence_per_rollout():
+    rng = np.random.default_rng()
+    for run_seed in (0, int(rng.integers(0, 2**31)), 2**40 + int(rng.integers(0, 2**20)), 2**64 + 1):
+        for generation in (None, 0, int(rng.integers(1, 10**6))):
+            individuals = np.sort(rng.choice(2**20, 6, replace=False))
+            repeats, stream = int(rng.integers(1, 5)), int(rng.integers(0, 2))
+            head = [run_seed, stream] + ([] if generation is None else [generation + 1])
+            expected = [
+                np.random.SeedSequence(head + [int(i), r]).generate_state(1)[0]
+                for i in individuals.tolist()
+                for r in range(repeats)
+            ]
+            got = rollout_seeds(run_seed, generation, individuals, repeats, stream)
+            assert got.dtype == np.uint32 and got.tolist() == expected
+
+
 def plain_rollouts(config, genomes, generation, obs_norm):
     """The evaluation written as one straightforward loop over the whole population: one pool, one
     policy, RunningNorm.update every step (the engine's loop before the lane split)."""

@@ -7,7 +7,7 @@ import pytest
 import envs
 from envs import gymnasium_terms
 from envs.gymnasium_terms import reset_noise, reset_noise_rows
-from envs.seeding import pcg64_states, reseed
+from envs.seeding import int_words, pcg64_states, reseed, sequence_words
 
 
 def _fresh_seeds(count: int) -> list[int]:
@@ -28,6 +28,26 @@ def test_pcg64_states_are_numpys():
     assert pcg64_states([]) == []
     with pytest.raises(ValueError, match="non-negative"):
         pcg64_states([3, -1])
+
+
+def test_sequence_words_are_seedsequences_state():
+    # entropy lists of every length (SeedSequence mixes words beyond its pool of four further),
+    # ints of any size among them, drawn anew each run
+    rng = np.random.default_rng()
+    for length in range(1, 10):
+        rows = [[int(rng.integers(0, 2**62)) >> int(rng.integers(0, 62)) for _ in range(length)] for _ in range(12)]
+        rows[0] = [0] * length
+        rows[1][-1] = 2**70 + int(rng.integers(0, 2**32))
+        words = [[w for value in row for w in int_words(value)] for row in rows]
+        for width in sorted({len(w) for w in words}):
+            chosen = [k for k, w in enumerate(words) if len(w) == width]
+            count = int(rng.integers(1, 9))
+            got = sequence_words(np.array([words[k] for k in chosen], np.uint32).T, count)
+            for column, k in enumerate(chosen):
+                expected = np.random.SeedSequence(rows[k]).generate_state(count, np.uint32)
+                assert got[:, column].tolist() == expected.tolist(), rows[k]
+    with pytest.raises(ValueError, match="non-negative"):
+        int_words(-1)
 
 
 def test_a_reseeded_generator_draws_as_a_new_one():
