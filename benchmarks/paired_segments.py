@@ -14,7 +14,7 @@ simulations, in the order E0 R0 R1 E1 E2 R2 R3 E3 ... so that a steady drift can
 Each pair gives the process CPU (all threads) per env-step of the engine's segment over the
 replay's, the same for wall time, and, from the lanes' threads' clocks around their work and around
 MuJoCo's step, the physics and the rest over the replay's: the physics is the lanes' share of
-MuJoCo's step, plus, where the lanes' batches have helper threads (`engine.evaluate.PHYSICS_THREADS`),
+MuJoCo's step, plus, where the lanes' batches have helper threads (`Evaluator`'s physics_threads > 1),
 all the process's CPU outside the lanes' threads; the rest is the lanes' other work (their threads'
 CPU outside MuJoCo's step), plus the other threads' CPU where there are no helpers.
 The rollouts' starts (resets, genomes, W0) are timed apart, not paired.
@@ -45,6 +45,8 @@ GENERATION = 1
 def _clock_lanes(evaluator) -> tuple[dict, list]:
     """Thread CPU seconds, summed over the lanes, in MuJoCo's step (the pool's sims.step), in the
     whole of `Pool.step` and in the policy's step; returns (clock, undo)."""
+    from envs.pool import parts_of
+
     clock = {"physics": 0.0, "pool": 0.0, "kernel": 0.0, "lanes": 0.0}
     lock = threading.Lock()
     undo = []
@@ -65,7 +67,8 @@ def _clock_lanes(evaluator) -> tuple[dict, list]:
         undo.append((owner, name))
 
     for lane in evaluator.lanes:
-        timed(lane.pool.sims, "step", "physics")
+        for part in parts_of(lane.pool):  # a SplitPool's parts (any thread may step one)
+            timed(part.sims, "step", "physics")
         timed(lane.pool, "step", "pool")
         timed(lane.policy, "step", "kernel")
     return clock, undo
@@ -203,7 +206,7 @@ def _paired_rollout(evaluator, replay, genomes, obs_norm, segment, steps, pairs,
         if not (taken and env_steps):
             return
         per_engine, per_replay = cpu / taken, replay_cpu / env_steps
-        # where the batches have helper threads (engine.evaluate.PHYSICS_THREADS), everything the
+        # where the batches have helper threads (Evaluator's physics_threads > 1), everything the
         # process spent in the segment beyond the lanes' threads' work outside MuJoCo's step is
         # physics (the lanes' own share of MuJoCo's step, the helpers, and the few us of starting
         # and collecting the lanes); else the physics is the lanes' own share and the other

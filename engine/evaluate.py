@@ -11,14 +11,15 @@ lane runs the whole rollout loop (the `engine.rollout.Rollout` step that deploym
 own Python thread (the caller's thread runs lane 0). The policy kernels, the observation
 normalization and the bookkeeping hold the GIL, MuJoCo's stepping releases it, so one lane's policy
 work overlaps the other lanes' physics; a lane never waits for another until the rollouts end.
-With several lanes of at least `HELPER_MIN_SIMS` simulations, each lane's `mujoco.batch.Batch`
-steps them on `PHYSICS_THREADS` native threads, the lane's own and a helper: a core that one lane
-leaves idle (waiting for the GIL, or done with its rollout while another lane still runs) then
-steps another lane's physics. Smaller lanes keep one thread (the batch's hand-off between its
-threads every step costs more than it fills). A task that needs `mj_rnePostConstraint` steps from
-Python threads (`envs.simulators.DataSimulations`): there each lane steps its own simulations, and
-a lane's thread that has finished steps chunks of the others' (`envs.simulators.IdleThreads`),
-as lanes finish unevenly where episodes end early ("stop"). Per step a lane does a fixed handful of numpy calls on
+With several lanes of at least `HELPER_MIN_SIMS` simulations, each lane's pool is an
+`envs.SplitPool` of `LANE_PARTS` pools on one native physics thread each: the lane's thread steps
+them in turn, and a lane's thread that has finished its rollout steps parts of the others'
+(`envs.simulators.IdleThreads`) instead of leaving its core idle (where episodes stop, each lane's
+batch steps on `STOP_PHYSICS_THREADS` native threads instead, the lane's own and a helper). A task that needs
+`mj_rnePostConstraint` steps from Python threads (`envs.simulators.DataSimulations`): there each
+lane steps its own simulations, and a lane's thread that has finished steps chunks of the others'
+likewise. Lanes finish unevenly where episodes end early ("stop") and where one core runs slower
+than another (a shared host). Per step a lane does a fixed handful of numpy calls on
 preallocated buffers (no per-step allocation of population-sized arrays).
 
 Every number of a simulation depends only on that simulation (the batch and the kernels compute
@@ -48,14 +49,21 @@ from envs.simulators import IdleThreads
 
 _ENV_STREAM, _WEIGHT_STREAM = 0, 1
 
-#: Native threads each lane's batch steps its physics on when there are several lanes of at least
-#: HELPER_MIN_SIMS simulations (the lane's own and one helper). Paired against one thread
-#: (`python -m benchmarks.physics_threads`, 2 threads): HalfCheetah P = 512, lanes of 256, wall
-#: 0.951-0.987 and CPU 0.987-1.008 in three runs; Go1 P = 256, lanes of 128, wall 0.954; the
-#: default Swimmer config's lanes of 32 wall 1.00-1.07, CPU +4-8 % (docs/throughput.md, "Two
-#: physics threads per lane").
-PHYSICS_THREADS = 2
-#: Simulations per lane from which its batch gets PHYSICS_THREADS threads by default.
+#: Pools (`envs.SplitPool` parts, one native physics thread each) a lane of at least
+#: HELPER_MIN_SIMS simulations on the batch path is split into when there are several lanes, so
+#: that a lane that has finished can step parts of the others'. It replaced a batch on two native
+#: threads (the lane's and a helper), whose hand-off every step cost HalfCheetah's lanes ~2 % of
+#: their physics' CPU on a quiet hour (`python run.py bench paired`: physics +1.7 % over the replay
+#: against -0.3 % with one thread, b/a* 0.956 against 0.974; docs/throughput.md, 2026-12-24).
+LANE_PARTS = 2
+#: Native threads of each lane's batch instead, where episodes stop (task.episode "stop"): the
+#: steps of the live simulations only take the task's hooks, whose fixed cost a split pool pays
+#: once per part (Hopper's early falls, P = 512: wall 0.93 of the split pools' with two threads,
+#: 0.95 with one).
+STOP_PHYSICS_THREADS = 2
+#: Simulations per lane from which it gets LANE_PARTS parts (or STOP_PHYSICS_THREADS threads) by
+#: default; smaller lanes: one pool on one thread (a part's step, and a batch's hand-off between its
+#: threads, have fixed costs that a few dozen simulations do not carry).
 HELPER_MIN_SIMS = 128
 
 
@@ -186,15 +194,27 @@ class _Lane:
     """Simulations [start, stop): an env pool stepped on `physics_threads` native threads (one on
     DataSimulations), and the evaluator's policy's rows of them (`attach`)."""
 
-    def __init__(self, config: cfg.EvolveConfig, start: int, stop: int, physics_threads: int = 1):
+    def __init__(self, config: cfg.EvolveConfig, start: int, stop: int, physics_threads: int = 1, parts: int = 1):
         self.start, self.stop = start, stop
         n = self.n = stop - start
         # a simulation's variant (AntMutilated's leg) is its repeat: the same whatever the lane or shard;
         # no info: returns and observations are all an evaluation reads
         repeat_of_sim = np.arange(start, stop) % config.repeats
-        task = envs.task_class(config.task.id)(**config.task.kwargs)
-        threads = 1 if task.needs_rne_post_constraint else physics_threads
-        self.pool = envs.Pool(task, n, threads=threads, variants=repeat_of_sim, info=False)
+        task_class = envs.task_class(config.task.id)
+        task = task_class(**config.task.kwargs)
+        if task.needs_rne_post_constraint:  # Python threads: IdleThreads take chunks of its calls
+            self.pool = envs.Pool(task, n, threads=1, variants=repeat_of_sim, info=False)
+        elif parts > 1:
+            edges = np.linspace(0, n, parts + 1).round().astype(int)
+            tasks = [task] + [task_class(**config.task.kwargs) for _ in range(parts - 1)]
+            self.pool = envs.SplitPool(
+                [
+                    envs.Pool(part_task, hi - lo, threads=1, variants=repeat_of_sim[lo:hi], info=False)
+                    for part_task, lo, hi in zip(tasks, edges[:-1], edges[1:])
+                ]
+            )
+        else:
+            self.pool = envs.Pool(task, n, threads=physics_threads, variants=repeat_of_sim, info=False)
         self.obs_dim, self.act_dim = self.pool.obs_dim, self.pool.act_dim
         self.policy = None
         self.returns = np.zeros(n)
@@ -272,9 +292,13 @@ class Evaluator:
     threads: lanes (one Python thread each, the caller's included) over which the simulations are
     split, at most one per two simulations; None: config.threads (0: all cores). Each lane has a
     pool of its own and steps its rows of the policy (`policy.rows`): one step kernel to compile
-    whatever the number of lanes. physics_threads: native threads per lane's batch; None:
-    `PHYSICS_THREADS` with several lanes of at least `HELPER_MIN_SIMS` simulations each, else 1.
-    The results are the same bit for bit at any thread counts.
+    whatever the number of lanes. physics_threads: None, the default: with several lanes of at
+    least `HELPER_MIN_SIMS` simulations each on the batch path, each lane's pool is `LANE_PARTS`
+    pools on one native thread each, whose parts a finished lane's thread helps step (where
+    episodes stop: one pool on `STOP_PHYSICS_THREADS` native threads); else one pool on one
+    thread. An int k: one pool per lane whose batch steps on k native threads (the lane's and
+    k - 1 helpers; `benchmarks.physics_threads` compares the layouts). The results are the same
+    bit for bit at any thread counts and layouts.
     """
 
     def __init__(
@@ -293,16 +317,22 @@ class Evaluator:
             kernels.init(threads=threads)
         bounds = lane_bounds(self.num_sims, threads)
         self.threads = len(bounds)
+        parts = 1
         if physics_threads is None:
             smallest = min(stop - start for start, stop in bounds)
-            physics_threads = PHYSICS_THREADS if len(bounds) > 1 and smallest >= HELPER_MIN_SIMS else 1
+            physics_threads = 1
+            if len(bounds) > 1 and smallest >= HELPER_MIN_SIMS:
+                if config.task.episode == "stop":
+                    physics_threads = STOP_PHYSICS_THREADS
+                else:
+                    parts = LANE_PARTS
         if isinstance(physics_threads, bool) or not isinstance(physics_threads, int) or physics_threads < 1:
             raise ValueError(f"physics_threads must be a positive int or None; got {physics_threads!r}")
         self.lanes: list[_Lane] = []
         self.policy = None
         try:
             for start, stop in bounds:
-                self.lanes.append(_Lane(config, start, stop, physics_threads))
+                self.lanes.append(_Lane(config, start, stop, physics_threads, parts))
             first = self.lanes[0]
             self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
             self.update_every = cfg.update_every(config.policy, first.pool.dt)
@@ -321,10 +351,10 @@ class Evaluator:
         self._executor = (
             ThreadPoolExecutor(len(self.lanes) - 1, thread_name_prefix="han-lane") if len(self.lanes) > 1 else None
         )
-        # on DataSimulations a lane that has finished steps the others' simulations (a batch's
-        # native threads balance its own work instead)
+        # a lane that has finished steps the others' simulations (DataSimulations) or parts of their
+        # pools (SplitPool); a batch's own native threads balance its work instead
         idle = IdleThreads()
-        shared = [lane.pool.sims.share_idle_threads(idle) for lane in self.lanes] if len(self.lanes) > 1 else []
+        shared = [lane.pool.share_idle_threads(idle) for lane in self.lanes] if len(self.lanes) > 1 else []
         self._idle = idle if any(shared) else None
 
     def close(self) -> None:

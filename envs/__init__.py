@@ -21,7 +21,7 @@ from . import (  # noqa: F401  (each task module registers its task)
     velocity_cheetah,
     walker2d,
 )
-from .pool import Pool, make_pool
+from .pool import Pool, SplitPool, make_pool
 from .task import TASKS, Task, register_task, task_class
 from .wrappers import SingleEnv, VectorEnv, attach_vector_entry_points, make_vec, register_gymnasium
 
@@ -32,6 +32,7 @@ __all__ = [
     "TASKS",
     "Pool",
     "SingleEnv",
+    "SplitPool",
     "Task",
     "VectorEnv",
     "make_pool",

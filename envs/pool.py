@@ -18,6 +18,9 @@ Pool API (`envs.make_pool(task_id, num_envs, threads=None, variants=None, info=T
                                          # (the evaluator's) keeps none of it and refuses the call
     pool.close()
 
+`SplitPool([pool, pool, ...])` has the same API over consecutive parts, each a pool of its own, so
+that a step's parts can run on different threads (the evaluator's lanes, `engine.evaluate`).
+
 Flags in `info`: `nonfinite_action` (the last action had a NaN/inf: that simulation was not stepped,
 its episode ended with terminated=True and reward 0, and its observation is that of its unchanged
 state), `physics_warning` (MuJoCo reset the simulation during the last step because it diverged, as
@@ -27,16 +30,17 @@ state and its episode ended). None of these touch the other simulations.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from . import compiled
 from .seeding import reseed
-from .simulators import BatchSimulations, DataSimulations, Simulations, resolve_threads
+from .simulators import BatchSimulations, DataSimulations, IdleThreads, Simulations, resolve_threads
 from .task import Frame, Task, task_class
 
-__all__ = ["Pool", "make_pool"]
+__all__ = ["Pool", "SplitPool", "make_pool", "parts_of"]
 
 
 def _as_ids(ids: Any, num_envs: int) -> np.ndarray | None:
@@ -282,6 +286,11 @@ class Pool:
         """Whether the pool keeps what `info` reports (make_pool's info; the task holds it)."""
         return self.task.keep_info
 
+    def share_idle_threads(self, idle: IdleThreads) -> bool:
+        """Let the threads waiting in `idle` step this pool's simulations with it (see
+        `IdleThreads`); False where its backend cannot use them."""
+        return self.sims.share_idle_threads(idle)
+
     @property
     def step_info_keys(self) -> tuple[str, ...]:
         """The info keys that describe the last step (x_velocity, reward terms), not the state."""
@@ -314,6 +323,140 @@ class Pool:
 
     def __repr__(self) -> str:
         return f"Pool({self.task_id!r}, num_envs={self.num_envs}, threads={self.threads})"
+
+
+class SplitPool:
+    """A pool's API over consecutive parts, each a `Pool` of its own (its own task object and
+    simulator), so that a step's parts can run on different threads.
+
+    The evaluator's lanes on the batch path use it with one physics thread per part: the lane's
+    thread steps its parts one after the other, and once another lane has finished its rollout and
+    waits in the `IdleThreads` shared with it (`share_idle_threads`), that thread steps some of
+    the parts instead of leaving its core idle. A batch on two native threads balanced the lanes
+    too, but paid for the hand-off between its threads every step (docs/throughput.md, 2026-12-24).
+    Which thread steps a part changes none of its numbers.
+
+    Simulation k of the pool is simulation k - start of the part whose [start, stop) holds it; the
+    arrays `step` and `reset` return are the split pool's own, filled from the parts'.
+    """
+
+    def __init__(self, parts: Sequence[Pool]):
+        parts = tuple(parts)
+        if not parts:
+            raise ValueError("SplitPool needs at least one part")
+        first = parts[0]
+        for part in parts[1:]:
+            if (part.task_id, part.obs_dim, part.act_dim, part.dt) != (
+                first.task_id,
+                first.obs_dim,
+                first.act_dim,
+                first.dt,
+            ):
+                raise ValueError("SplitPool: every part must be a pool of the same task and spaces")
+        self.parts = parts
+        self.task_id, self.obs_dim, self.act_dim, self.dt = first.task_id, first.obs_dim, first.act_dim, first.dt
+        self.threads = max(part.threads for part in parts)
+        edges = np.cumsum([0] + [part.num_envs for part in parts])
+        self.bounds = tuple((int(lo), int(hi)) for lo, hi in zip(edges[:-1], edges[1:]))
+        self._edges = edges
+        self.num_envs = n = int(edges[-1])
+        self._obs = np.zeros((n, self.obs_dim))
+        self._reward = np.zeros(n)
+        self._terminated = np.zeros(n, bool)
+        self._idle: IdleThreads | None = None
+        self._closed = False
+
+    @property
+    def keeps_info(self) -> bool:
+        return self.parts[0].keeps_info
+
+    def share_idle_threads(self, idle: IdleThreads) -> bool:
+        self._idle = idle
+        return True
+
+    def _split(self, ids: np.ndarray) -> list[tuple[int, int, int]]:
+        """(part, first, stop) positions in the sorted `ids` of each part's simulations."""
+        cuts = np.searchsorted(ids, self._edges)
+        return [(k, int(cuts[k]), int(cuts[k + 1])) for k in range(len(self.parts)) if cuts[k + 1] > cuts[k]]
+
+    def reset(self, seeds: Any = None, ids: Any = None) -> np.ndarray:
+        """`Pool.reset` of the simulations ids (None: all), part by part."""
+        ids = _as_ids(ids, self.num_envs)
+        n = self.num_envs if ids is None else len(ids)
+        if seeds is not None and (np.isscalar(seeds) or np.ndim(seeds) != 1 or len(seeds) != n):
+            raise ValueError(f"seeds must be a sequence of {n} ints (one per simulation reset), got {seeds!r}")
+        obs = self._obs[:n]
+        if ids is None:
+            for (lo, hi), part in zip(self.bounds, self.parts):
+                obs[lo:hi] = part.reset(None if seeds is None else seeds[lo:hi])
+            return obs
+        for k, a, b in self._split(ids):
+            local = ids[a:b] - self.bounds[k][0]
+            obs[a:b] = self.parts[k].reset(None if seeds is None else seeds[a:b], ids=local)
+        return obs
+
+    def step(self, actions: Any, ids: Any = None, out: np.ndarray | None = None):
+        """`Pool.step` of the simulations ids (None: all): each part's in turn, or in the threads
+        waiting in the shared `IdleThreads` too."""
+        ids = _as_ids(ids, self.num_envs)
+        n = self.num_envs if ids is None else len(ids)
+        actions = np.asarray(actions)
+        if actions.shape != (n, self.act_dim):
+            raise ValueError(f"actions must have shape ({n}, {self.act_dim}), got {actions.shape}")
+        obs = self._obs[:n] if out is None else out
+        if obs.shape != (n, self.obs_dim):
+            raise ValueError(f"out must have shape ({n}, {self.obs_dim}), got {obs.shape}")
+        reward, terminated = self._reward[:n], self._terminated[:n]
+        if ids is None:
+            work = [(k, lo, hi, None) for k, (lo, hi) in enumerate(self.bounds)]
+        else:
+            work = [(k, a, b, ids[a:b] - self.bounds[k][0]) for k, a, b in self._split(ids)]
+
+        def run_part(item) -> None:
+            k, a, b, local = item
+            # rows of C-contiguous arrays: the parts write their observations in place
+            _, part_reward, part_terminated = self.parts[k].step(actions[a:b], local, out=obs[a:b])
+            reward[a:b] = part_reward
+            terminated[a:b] = part_terminated
+
+        idle = self._idle
+        if idle is not None and idle.waiting and len(work) > 1:
+            idle.run(work[::-1], run_part)  # taken from the end: the caller starts with the first
+        else:
+            for item in work:
+                run_part(item)
+        return obs, reward, terminated
+
+    def info(self, ids: Any = None) -> dict[str, np.ndarray]:
+        """The parts' `info` of the simulations ids, joined."""
+        ids = _as_ids(ids, self.num_envs)
+        if ids is None:
+            pieces = [part.info() for part in self.parts]
+        else:
+            pieces = [self.parts[k].info(ids[a:b] - self.bounds[k][0]) for k, a, b in self._split(ids)]
+        if not pieces:
+            return self.parts[0].info(np.zeros(0, np.intp))
+        return {key: np.concatenate([piece[key] for piece in pieces]) for key in pieces[0]}
+
+    def close(self) -> None:
+        if not self._closed:
+            for part in self.parts:
+                part.close()
+            self._closed = True
+
+    def __enter__(self) -> SplitPool:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"SplitPool({self.task_id!r}, num_envs={self.num_envs}, parts={len(self.parts)})"
+
+
+def parts_of(pool) -> tuple[Pool, ...]:
+    """The `Pool`s a pool steps: a `SplitPool`'s parts, or the pool itself."""
+    return tuple(getattr(pool, "parts", (pool,)))
 
 
 def make_pool(

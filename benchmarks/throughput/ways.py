@@ -273,8 +273,8 @@ class Engine:
 
 
 def has_helper_threads(lanes) -> bool:
-    """Whether the evaluator's lanes step their batches on helper threads too
-    (`engine.evaluate.PHYSICS_THREADS`): then the CPU outside the lanes' threads is their physics."""
+    """Whether the evaluator's lanes step their batches on helper threads too (`Evaluator`'s
+    physics_threads > 1): then the CPU outside the lanes' threads is their physics."""
     return any(lane.pool.threads > 1 for lane in lanes)
 
 
@@ -293,12 +293,13 @@ def record_evaluation(
     one-MjData-per-simulation path, the batch's step otherwise), in all and per lane as a share of
     the lane's time. The CPU of the threads other than the lanes' (/proc's counters where there
     are, else the process's CPU less the lanes') is physics where the lanes' batches have helper
-    threads (`engine.evaluate.PHYSICS_THREADS`), reported apart as `physics_helpers`, a lane's GIL
+    threads (`Evaluator`'s physics_threads > 1), reported apart as `physics_helpers`, a lane's GIL
     share counting an even part of it; else it is the rest of the engine's. One repeat per
     individual (the benchmark's configs)."""
     import mujoco
 
     from engine.evaluate import _ENV_STREAM, rollout_seeds
+    from envs.pool import parts_of
     from envs.simulators import DataSimulations
 
     lanes = evaluator.lanes
@@ -330,7 +331,22 @@ def record_evaluation(
 
         return timed
 
-    data_path = any(isinstance(lane.pool.sims, DataSimulations) for lane in lanes)
+    def physics_clocked(fn):
+        """A pool part's physics, timed into the clock of the lane whose thread steps it (a lane
+        that has finished steps parts of the others' `SplitPool`s)."""
+
+        def timed(*args, **kwargs):
+            start = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                clock = by_thread.get(threading.get_ident())
+                if clock is not None:
+                    clock["physics"] += time.thread_time() - start
+
+        return timed
+
+    data_path = any(isinstance(part.sims, DataSimulations) for lane in lanes for part in parts_of(lane.pool))
     lane_threads: set[int] = set()
     saved = []
     for lane, record, clock in zip(lanes, records, clocks):
@@ -348,7 +364,8 @@ def record_evaluation(
         saved.append(lane.run)
         # instance attributes shadowing the methods, removed below
         lane.pool.step = step
-        lane.pool.sims.step = clocked(lane.pool.sims.step, clock, "physics")
+        for part in parts_of(lane.pool):
+            part.sims.step = physics_clocked(part.sims.step)
         lane.policy.step = clocked(lane.policy.step, clock, "kernel")
         lane.pool.reset = clocked(lane.pool.reset, clock, "setup")
         lane.policy.reset = clocked(lane.policy.reset, clock, "setup")
@@ -366,7 +383,9 @@ def record_evaluation(
     finally:
         mujoco.mj_step, mujoco.mj_rnePostConstraint = mj_step, mj_rne
         for lane, run in zip(lanes, saved):
-            del lane.pool.step, lane.pool.sims.step, lane.policy.step
+            del lane.pool.step, lane.policy.step
+            for part in parts_of(lane.pool):
+                del part.sims.step
             del lane.pool.reset, lane.policy.reset, lane.policy.set_genomes
             lane.run = run
     per = 1e6 / max(result_steps, 1)

@@ -212,19 +212,23 @@ def test_lane_balance_times_every_lane_of_every_evaluation(capsys):
     assert "evaluation 1:" in out and "lane 1:" in out and "idle at the end" in out
 
 
-def test_physics_threads_pairs_the_same_evaluations_at_one_and_two_threads(capsys):
-    """benchmarks.physics_threads: both evaluators timed every evaluation, their pools on one and
-    two threads, the paired ratios' medians inside their ranges, the warm-up left out."""
+def test_physics_threads_pairs_the_same_evaluations_in_every_lane_layout(capsys):
+    """benchmarks.physics_threads: every layout's evaluator timed every evaluation (lanes of 150
+    split into two pools by default, one pool on one or two threads otherwise), the paired ratios'
+    medians inside their ranges, the warm-up left out."""
     from benchmarks import physics_threads
 
-    result = physics_threads.measure("Hopper-v5", population=6, repeats=2, steps=15, evaluations=3, threads=2)
-    assert result["lanes"] == [6, 6] and result["pool_threads"] == {1: [1, 1], 2: [2, 2]}
-    assert all(len(result["times"][k]) == 3 and min(min(t) for t in result["times"][k]) > 0 for k in (1, 2))
+    result = physics_threads.measure("Hopper-v5", population=150, repeats=2, steps=6, evaluations=3, threads=2)
+    assert result["lanes"] == [150, 150]
+    assert result["pools"] == {"parts": [(2, 1)] * 2, "one": [(1, 1)] * 2, "two": [(1, 2)] * 2}
+    assert all(len(t) == 3 and min(min(x) for x in t) > 0 for t in result["times"].values())
     s = physics_threads.summary(result["times"])
-    assert s["pairs"] == 2 and np.all(s["low"] <= s["ratio"]) and np.all(s["ratio"] <= s["high"])
+    assert s["pairs"] == 2 and np.allclose(s["parts"]["ratio"], 1.0)
+    for key in ("one", "two"):
+        assert np.all(s[key]["low"] <= s[key]["ratio"]) and np.all(s[key]["ratio"] <= s[key]["high"])
     physics_threads.main(["--task", "Swimmer-v5", "--population", "4", "--steps", "5", "--evaluations", "2"])
     out = capsys.readouterr().out
-    assert "two over one, 1 pair:" in out and "returns identical" in out
+    assert "over the default, 1 pair:" in out and "returns identical" in out
 
 
 def test_lane_profile_sections_add_up_to_the_lane(capsys):

@@ -5,7 +5,14 @@ import pytest
 
 import envs
 from engine import config as cfg
-from engine.evaluate import HELPER_MIN_SIMS, PHYSICS_THREADS, Evaluator, _ObsAccumulator, rollout_seeds
+from engine.evaluate import (
+    HELPER_MIN_SIMS,
+    LANE_PARTS,
+    STOP_PHYSICS_THREADS,
+    Evaluator,
+    _ObsAccumulator,
+    rollout_seeds,
+)
 from engine.normalization import RunningNorm, batch_statistics
 from engine.policies import build_policy
 
@@ -201,26 +208,46 @@ def test_lanes_equal_the_plain_loop_at_every_thread_count(task_id, episode, repe
     np.testing.assert_allclose(first.obs_delta[2], state["m2"], rtol=1e-11)
 
 
-def test_lanes_physics_threads_on_big_batches_but_not_on_the_one_mjdata_path():
-    """Several lanes of at least HELPER_MIN_SIMS simulations step their batches on PHYSICS_THREADS
-    native threads each by default, smaller ones on one, any on physics_threads when given; Ant's
-    contact cost (one MjData per simulation, Python threads) keeps one per lane; one lane keeps
-    one; a bad count is a clear error."""
+@pytest.mark.parametrize("episode", ["reset", "stop"])
+def test_big_lanes_split_into_parts_on_the_batch_path_only(episode):
+    """Several lanes of at least HELPER_MIN_SIMS simulations on the batch path are LANE_PARTS pools
+    of one native thread each by default (one pool on STOP_PHYSICS_THREADS threads where episodes
+    stop), smaller ones one pool; Ant's contact cost (one MjData per simulation, Python threads)
+    keeps one pool per lane; one lane keeps one pool; physics_threads k gives one pool per lane on
+    k threads; a bad count is a clear error. Every layout gives the same returns (Hopper falls
+    early: lanes finish unevenly and the finished lane helps)."""
+    from envs.pool import parts_of
+
     big, small = 2 * HELPER_MIN_SIMS, 2 * HELPER_MIN_SIMS - 2  # lanes of HELPER_MIN_SIMS and one fewer
+    default = (LANE_PARTS, 1) if episode == "reset" else (1, STOP_PHYSICS_THREADS)
     for task_id, batch in (("Hopper-v5", True), ("Ant-v5", False)):
-        config = small_config(task_id=task_id)
+        config = small_config(task_id=task_id, task={"steps": 12, "episode": episode})
         layouts = (
-            (big, 2, None, PHYSICS_THREADS if batch else 1),
-            (small, 2, None, 1),
-            (4, 2, 2, 2 if batch else 1),
-            (big, 1, None, 1),
+            (big, 2, None, default if batch else (1, 1)),
+            (small, 2, None, (1, 1)),
+            (4, 2, 2, (1, 2) if batch else (1, 1)),
+            (big, 2, 2, (1, 2) if batch else (1, 1)),
+            (big, 2, 1, (1, 1)),
+            (big, 1, None, (1, 1)),
         )
-        for individuals, threads, physics_threads, expected in layouts:
+        returns = {}
+        for individuals, threads, physics_threads, (parts, per_part) in layouts:
             evaluator = Evaluator(config, individuals, threads=threads, physics_threads=physics_threads)
             try:
-                assert [lane.pool.threads for lane in evaluator.lanes] == [expected] * threads, (task_id, individuals)
+                pools = [(len(parts_of(lane.pool)), lane.pool.threads) for lane in evaluator.lanes]
+                assert pools == [(parts, per_part)] * threads, (task_id, individuals, physics_threads)
+                if individuals == big:
+                    genomes = np.random.default_rng(5).uniform(-1, 1, (big, evaluator.genome_size))
+                    result = evaluator.evaluate(genomes, 2, RunningNorm(evaluator.obs_dim))
+                    returns[threads, physics_threads] = (result.returns, result.env_steps)
             finally:
                 evaluator.close()
+        first_returns, first_steps = returns[1, None]
+        if episode == "stop":
+            assert first_steps < big * 12  # some episodes stopped
+        for other_returns, other_steps in returns.values():
+            np.testing.assert_array_equal(other_returns, first_returns)
+            assert other_steps == first_steps
     with pytest.raises(ValueError, match="physics_threads must be a positive int or None; got 0"):
         Evaluator(small_config(), 4, threads=2, physics_threads=0)
 
