@@ -14,13 +14,14 @@ work overlaps the other lanes' physics; a lane never waits for another until the
 With several lanes of at least `HELPER_MIN_SIMS` simulations, each lane's pool is an
 `envs.SplitPool` of `LANE_PARTS` pools on one native physics thread each: the lane's thread steps
 them in turn, and a lane's thread that has finished its rollout steps parts of the others'
-(`envs.simulators.IdleThreads`) instead of leaving its core idle (where episodes stop, each lane's
-batch steps on `STOP_PHYSICS_THREADS` native threads instead, the lane's own and a helper). A task that needs
-`mj_rnePostConstraint` steps from Python threads (`envs.simulators.DataSimulations`): there each
-lane steps its own simulations, and a lane's thread that has finished steps chunks of the others'
-likewise. Lanes finish unevenly where episodes end early ("stop") and where one core runs slower
-than another (a shared host). Per step a lane does a fixed handful of numpy calls on
-preallocated buffers (no per-step allocation of population-sized arrays).
+(`envs.simulators.IdleThreads`) instead of leaving its core idle; where episodes stop, each
+lane's batch steps on `STOP_PHYSICS_THREADS` native threads instead, the lane's own and a helper.
+A task that needs `mj_rnePostConstraint` steps from Python threads
+(`envs.simulators.DataSimulations`): there each lane steps its own simulations, and a lane's
+thread that has finished steps chunks of the others' likewise. Lanes finish unevenly where
+episodes end early ("stop") and where one core runs slower than another (a shared host). Per
+step a lane does a fixed handful of numpy calls on preallocated buffers (no per-step allocation
+of population-sized arrays).
 
 Every number of a simulation depends only on that simulation (the batch and the kernels compute
 each simulation and individual alone), so returns and fitness are bit-identical at any thread

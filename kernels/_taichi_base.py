@@ -73,55 +73,40 @@ def emit_actions(
 # time for 256 HalfCheetah genomes during which the launching lane held the GIL, against 0.45 ms
 # of its own thread's time for these loops (2026-12-24).
 @ti.kernel
-def _rows_in_1(field: ti.template(), src: ti.types.ndarray(ndim=1), start: ti.i32):
+def _rows_1(field: ti.template(), array: ti.types.ndarray(ndim=1), start: ti.i32, into_field: ti.template()):
     ti.loop_config(serialize=True)
-    for i in range(src.shape[0]):
-        field[start + i] = src[i]
+    for i in range(array.shape[0]):
+        if ti.static(into_field):
+            field[start + i] = array[i]
+        else:
+            array[i] = field[start + i]
 
 
 @ti.kernel
-def _rows_in_2(field: ti.template(), src: ti.types.ndarray(ndim=2), start: ti.i32):
+def _rows_2(field: ti.template(), array: ti.types.ndarray(ndim=2), start: ti.i32, into_field: ti.template()):
     ti.loop_config(serialize=True)
-    for i in range(src.shape[0]):
-        for a in range(src.shape[1]):
-            field[start + i, a] = src[i, a]
+    for i in range(array.shape[0]):
+        for a in range(array.shape[1]):
+            if ti.static(into_field):
+                field[start + i, a] = array[i, a]
+            else:
+                array[i, a] = field[start + i, a]
 
 
 @ti.kernel
-def _rows_in_3(field: ti.template(), src: ti.types.ndarray(ndim=3), start: ti.i32):
+def _rows_3(field: ti.template(), array: ti.types.ndarray(ndim=3), start: ti.i32, into_field: ti.template()):
     ti.loop_config(serialize=True)
-    for i in range(src.shape[0]):
-        for a in range(src.shape[1]):
-            for b in range(src.shape[2]):
-                field[start + i, a, b] = src[i, a, b]
+    for i in range(array.shape[0]):
+        for a in range(array.shape[1]):
+            for b in range(array.shape[2]):
+                if ti.static(into_field):
+                    field[start + i, a, b] = array[i, a, b]
+                else:
+                    array[i, a, b] = field[start + i, a, b]
 
 
-@ti.kernel
-def _rows_out_1(field: ti.template(), dst: ti.types.ndarray(ndim=1), start: ti.i32):
-    ti.loop_config(serialize=True)
-    for i in range(dst.shape[0]):
-        dst[i] = field[start + i]
-
-
-@ti.kernel
-def _rows_out_2(field: ti.template(), dst: ti.types.ndarray(ndim=2), start: ti.i32):
-    ti.loop_config(serialize=True)
-    for i in range(dst.shape[0]):
-        for a in range(dst.shape[1]):
-            dst[i, a] = field[start + i, a]
-
-
-@ti.kernel
-def _rows_out_3(field: ti.template(), dst: ti.types.ndarray(ndim=3), start: ti.i32):
-    ti.loop_config(serialize=True)
-    for i in range(dst.shape[0]):
-        for a in range(dst.shape[1]):
-            for b in range(dst.shape[2]):
-                dst[i, a, b] = field[start + i, a, b]
-
-
-_ROWS_IN = {1: _rows_in_1, 2: _rows_in_2, 3: _rows_in_3}
-_ROWS_OUT = {1: _rows_out_1, 2: _rows_out_2, 3: _rows_out_3}
+#: field[start + i, ...] <-> array[i, ...], by the array's rank; into_field True: array -> field
+_ROWS = {1: _rows_1, 2: _rows_2, 3: _rows_3}
 
 
 @ti.func
@@ -503,12 +488,12 @@ class TaichiPolicy:
     def _write_rows(self, field, array: np.ndarray) -> None:
         """This policy's rows of `field` from `array` (population, ...)."""
         array = np.ascontiguousarray(array, _FIELD_DTYPES[field.dtype])
-        _ROWS_IN[array.ndim](field, array, self._start)
+        _ROWS[array.ndim](field, array, self._start, True)
 
     def _read_rows(self, field, dtype) -> np.ndarray:
         """This policy's rows of `field`, a new (population, ...) array."""
         out = np.empty((self.population, *field.shape[1:]), dtype)
-        _ROWS_OUT[out.ndim](field, out, self._start)
+        _ROWS[out.ndim](field, out, self._start, False)
         return out
 
     def _fill_rows(self, field, value, dtype) -> None:

@@ -317,8 +317,10 @@ def record_evaluation(
 
         return timed
 
-    def native(fn):
-        """A MuJoCo call timed into the clock of the lane whose thread makes it."""
+    def thread_clocked(fn, key):
+        """fn timed into clock[key] of the lane whose thread calls it: MuJoCo's calls ("native"),
+        and a pool part's physics ("physics"; a lane that has finished steps parts of the others'
+        `SplitPool`s)."""
 
         def timed(*args, **kwargs):
             start = time.thread_time()
@@ -327,22 +329,7 @@ def record_evaluation(
             finally:
                 clock = by_thread.get(threading.get_ident())
                 if clock is not None:
-                    clock["native"] += time.thread_time() - start
-
-        return timed
-
-    def physics_clocked(fn):
-        """A pool part's physics, timed into the clock of the lane whose thread steps it (a lane
-        that has finished steps parts of the others' `SplitPool`s)."""
-
-        def timed(*args, **kwargs):
-            start = time.thread_time()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                clock = by_thread.get(threading.get_ident())
-                if clock is not None:
-                    clock["physics"] += time.thread_time() - start
+                    clock[key] += time.thread_time() - start
 
         return timed
 
@@ -365,7 +352,7 @@ def record_evaluation(
         # instance attributes shadowing the methods, removed below
         lane.pool.step = step
         for part in parts_of(lane.pool):
-            part.sims.step = physics_clocked(part.sims.step)
+            part.sims.step = thread_clocked(part.sims.step, "physics")
         lane.policy.step = clocked(lane.policy.step, clock, "kernel")
         lane.pool.reset = clocked(lane.pool.reset, clock, "setup")
         lane.policy.reset = clocked(lane.policy.reset, clock, "setup")
@@ -373,7 +360,10 @@ def record_evaluation(
         lane.run = clocked(run, clock, "lane")
     mj_step, mj_rne = mujoco.mj_step, mujoco.mj_rnePostConstraint
     if data_path:  # looked up on the module at each call by envs.simulators
-        mujoco.mj_step, mujoco.mj_rnePostConstraint = native(mj_step), native(mj_rne)
+        mujoco.mj_step, mujoco.mj_rnePostConstraint = (
+            thread_clocked(mj_step, "native"),
+            thread_clocked(mj_rne, "native"),
+        )
     try:
         threads_before, cpu_start = thread_cpu(), time.process_time()
         wall_start = time.perf_counter()
