@@ -71,6 +71,23 @@ def _clock_lanes(evaluator) -> tuple[dict, list]:
             timed(part.sims, "step", "physics")
         timed(lane.pool, "step", "pool")
         timed(lane.policy, "step", "kernel")
+    idle = getattr(evaluator, "_idle", None)
+    if idle is not None:
+        # a lane that has finished its segment stepping the others' parts: lane work, in the pool
+        method = idle.finish_and_help
+
+        def helping():
+            start = time.thread_time()
+            try:
+                method()
+            finally:
+                spent = time.thread_time() - start
+                with lock:
+                    clock["pool"] += spent
+                    clock["lanes"] += spent
+
+        idle.finish_and_help = helping
+        undo.append((idle, "finish_and_help"))
     return clock, undo
 
 

@@ -334,6 +334,27 @@ def record_evaluation(
         return timed
 
     data_path = any(isinstance(part.sims, DataSimulations) for lane in lanes for part in parts_of(lane.pool))
+
+    def helping(fn):
+        """A finished lane's thread stepping the others' pool parts or simulations
+        (`IdleThreads.finish_and_help`): its CPU there counts as that lane's and as pool work (a
+        part's physics is timed as physics inside; on the one-MjData path its MuJoCo calls are)."""
+
+        def timed(*args, **kwargs):
+            clock = by_thread.get(threading.get_ident())
+            start, native = time.thread_time(), clock["native"] if clock is not None else 0.0
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                if clock is not None:
+                    spent = time.thread_time() - start
+                    clock["lane"] += spent
+                    clock["pool"] += spent
+                    if data_path:
+                        clock["physics"] += clock["native"] - native
+
+        return timed
+
     lane_threads: set[int] = set()
     saved = []
     for lane, record, clock in zip(lanes, records, clocks):
@@ -358,6 +379,9 @@ def record_evaluation(
         lane.policy.reset = clocked(lane.policy.reset, clock, "setup")
         lane.policy.set_genomes = clocked(lane.policy.set_genomes, clock, "setup")
         lane.run = clocked(run, clock, "lane")
+    idle = getattr(evaluator, "_idle", None)
+    if idle is not None:
+        idle.finish_and_help = helping(idle.finish_and_help)
     mj_step, mj_rne = mujoco.mj_step, mujoco.mj_rnePostConstraint
     if data_path:  # looked up on the module at each call by envs.simulators
         mujoco.mj_step, mujoco.mj_rnePostConstraint = (
@@ -372,6 +396,8 @@ def record_evaluation(
         total_cpu, threads_after = time.process_time() - cpu_start, thread_cpu()
     finally:
         mujoco.mj_step, mujoco.mj_rnePostConstraint = mj_step, mj_rne
+        if idle is not None:
+            del idle.finish_and_help
         for lane, run in zip(lanes, saved):
             del lane.pool.step, lane.policy.step
             for part in parts_of(lane.pool):
