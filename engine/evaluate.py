@@ -193,7 +193,8 @@ def lane_bounds(num_sims: int, threads: int) -> list[tuple[int, int]]:
 
 class _Lane:
     """Simulations [start, stop): an env pool stepped on `physics_threads` native threads (one on
-    DataSimulations), and the evaluator's policy's rows of them (`attach`)."""
+    DataSimulations), or `parts` > 1 pools on one thread each (`envs.SplitPool`), and the
+    evaluator's policy's rows of them (`attach`)."""
 
     def __init__(self, config: cfg.EvolveConfig, start: int, stop: int, physics_threads: int = 1, parts: int = 1):
         self.start, self.stop = start, stop
